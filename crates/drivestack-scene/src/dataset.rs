@@ -1,0 +1,1 @@
+//! The on-disk dataset format (being written).
