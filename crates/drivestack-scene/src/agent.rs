@@ -40,10 +40,7 @@ impl AgentKind {
     }
     /// Whether nuPlan treats it as a moving agent (vehicle, pedestrian, bicycle) rather than a static object.
     pub fn is_dynamic(self) -> bool {
-        matches!(
-            self,
-            AgentKind::Vehicle | AgentKind::Pedestrian | AgentKind::Bicycle
-        )
+        matches!(self, AgentKind::Vehicle | AgentKind::Pedestrian | AgentKind::Bicycle)
     }
 }
 

@@ -51,9 +51,7 @@ impl CameraName {
         }
     }
     pub fn parse(s: &str) -> Option<CameraName> {
-        CameraName::ALL
-            .into_iter()
-            .find(|c| c.as_str().eq_ignore_ascii_case(s))
+        CameraName::ALL.into_iter().find(|c| c.as_str().eq_ignore_ascii_case(s))
     }
 }
 
@@ -95,26 +93,15 @@ impl Camera {
         let z = [cy * cp, sy * cp, -sp];
         let x = [sy, -cy, 0.0];
         // y = z × x
-        let y = [
-            z[1] * x[2] - z[2] * x[1],
-            z[2] * x[0] - z[0] * x[2],
-            z[0] * x[1] - z[1] * x[0],
-        ];
+        let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
         let rotation = [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]];
         Camera {
             name,
             width,
             height,
-            intrinsics: [
-                [f, 0.0, width as f64 / 2.0],
-                [0.0, f, height as f64 / 2.0],
-                [0.0, 0.0, 1.0],
-            ],
+            intrinsics: [[f, 0.0, width as f64 / 2.0], [0.0, f, height as f64 / 2.0], [0.0, 0.0, 1.0]],
             distortion: [0.0; 5],
-            sensor_to_ego: Pose3 {
-                rotation,
-                translation,
-            },
+            sensor_to_ego: Pose3 { rotation, translation },
         }
     }
 
@@ -125,11 +112,7 @@ impl Camera {
             return None;
         }
         let k = &self.intrinsics;
-        Some((
-            k[0][0] * s[0] / s[2] + k[0][2],
-            k[1][1] * s[1] / s[2] + k[1][2],
-            s[2],
-        ))
+        Some((k[0][0] * s[0] / s[2] + k[0][2], k[1][1] * s[1] / s[2] + k[1][2], s[2]))
     }
 
     /// The same camera for an image of `width` × `height` (intrinsics scaled).
@@ -141,12 +124,7 @@ impl Camera {
         k[0][2] *= sx;
         k[1][1] *= sy;
         k[1][2] *= sy;
-        Camera {
-            width,
-            height,
-            intrinsics: k,
-            ..self.clone()
-        }
+        Camera { width, height, intrinsics: k, ..self.clone() }
     }
 }
 
@@ -166,9 +144,7 @@ pub fn navsim_rig() -> Vec<Camera> {
         (CameraName::B0, [-0.9, 0.0, 1.6], 180.0, 3.25, 1615.0),
     ];
     // The fixture's rig tilts each camera slightly upwards (1.5° … 3.25°): a negative pitch here.
-    spec.iter()
-        .map(|&(n, t, yaw, up, f)| Camera::mounted(n, 1920, 1080, f, t, yaw * deg, -up * deg))
-        .collect()
+    spec.iter().map(|&(n, t, yaw, up, f)| Camera::mounted(n, 1920, 1080, f, t, yaw * deg, -up * deg)).collect()
 }
 
 #[cfg(test)]
@@ -186,10 +162,7 @@ mod tests {
         assert!((r[2][2] - 0.026176948307873153).abs() < 1e-9);
         assert!((r[0][1] - 0.026176948307873153).abs() < 1e-9);
         let (u, v, d) = f0.project_ego_point([21.7, 0.0, 1.52]).unwrap();
-        assert!(
-            (u - 960.0).abs() < 1e-6 && (d - 20.0).abs() < 0.1,
-            "{u} {v} {d}"
-        );
+        assert!((u - 960.0).abs() < 1e-6 && (d - 20.0).abs() < 0.1, "{u} {v} {d}");
         assert!(f0.project_ego_point([-10.0, 0.0, 0.0]).is_none());
         let b0 = &rig[7];
         assert!(b0.project_ego_point([-10.0, 0.0, 1.0]).is_some());

@@ -22,8 +22,6 @@ pub use agent::{Agent, AgentKind};
 pub use camera::{navsim_rig, Camera, CameraName};
 pub use geom::{OrientedBox, Point2, Polygon, Polyline, Pose2};
 pub use map::{Map, MapId, MapLayers};
-pub use scene::{
-    DrivingCommand, EgoStatus, Frame, LightState, Scene, Situation, TrafficLightStatus,
-};
+pub use scene::{DrivingCommand, EgoStatus, Frame, LightState, Scene, Situation, TrafficLightStatus};
 pub use trajectory::Trajectory;
 pub use vehicle::{VehicleParameters, PACIFICA};

@@ -216,80 +216,35 @@ pub struct Map {
 
 impl Map {
     pub fn new(layers: MapLayers) -> Self {
-        let idx = |v: Vec<MapId>| {
-            v.into_iter()
-                .enumerate()
-                .map(|(i, id)| (id, i))
-                .collect::<BTreeMap<_, _>>()
-        };
+        let idx = |v: Vec<MapId>| v.into_iter().enumerate().map(|(i, id)| (id, i)).collect::<BTreeMap<_, _>>();
         let lanes = idx(layers.lanes.iter().map(|l| l.id).collect());
         let connectors = idx(layers.lane_connectors.iter().map(|l| l.id).collect());
         let roadblocks = idx(layers.roadblocks.iter().map(|l| l.id).collect());
         let roadblock_connectors = idx(layers.roadblock_connectors.iter().map(|l| l.id).collect());
         let mut items = Vec::new();
-        items.extend(
-            layers
-                .roadblocks
-                .iter()
-                .map(|r| ((DrivableKind::Roadblock, r.id), r.polygon.clone())),
-        );
-        items.extend(
-            layers
-                .lanes
-                .iter()
-                .map(|r| ((DrivableKind::Lane, r.id), r.polygon.clone())),
-        );
-        items.extend(
-            layers
-                .lane_connectors
-                .iter()
-                .map(|r| ((DrivableKind::LaneConnector, r.id), r.polygon.clone())),
-        );
-        items.extend(
-            layers
-                .intersections
-                .iter()
-                .map(|r| ((DrivableKind::Intersection, r.id), r.polygon.clone())),
-        );
-        items.extend(
-            layers
-                .carpark_areas
-                .iter()
-                .map(|r| ((DrivableKind::CarparkArea, r.id), r.polygon.clone())),
-        );
-        Self {
-            drivable: PolygonIndex::new(items),
-            layers,
-            lanes,
-            connectors,
-            roadblocks,
-            roadblock_connectors,
-        }
+        items.extend(layers.roadblocks.iter().map(|r| ((DrivableKind::Roadblock, r.id), r.polygon.clone())));
+        items.extend(layers.lanes.iter().map(|r| ((DrivableKind::Lane, r.id), r.polygon.clone())));
+        items.extend(layers.lane_connectors.iter().map(|r| ((DrivableKind::LaneConnector, r.id), r.polygon.clone())));
+        items.extend(layers.intersections.iter().map(|r| ((DrivableKind::Intersection, r.id), r.polygon.clone())));
+        items.extend(layers.carpark_areas.iter().map(|r| ((DrivableKind::CarparkArea, r.id), r.polygon.clone())));
+        Self { drivable: PolygonIndex::new(items), layers, lanes, connectors, roadblocks, roadblock_connectors }
     }
 
     pub fn lane(&self, id: MapId) -> Option<&Lane> {
         self.lanes.get(&id).map(|&i| &self.layers.lanes[i])
     }
     pub fn connector(&self, id: MapId) -> Option<&LaneConnector> {
-        self.connectors
-            .get(&id)
-            .map(|&i| &self.layers.lane_connectors[i])
+        self.connectors.get(&id).map(|&i| &self.layers.lane_connectors[i])
     }
     pub fn roadblock(&self, id: MapId) -> Option<&Roadblock> {
-        self.roadblocks
-            .get(&id)
-            .map(|&i| &self.layers.roadblocks[i])
+        self.roadblocks.get(&id).map(|&i| &self.layers.roadblocks[i])
     }
     pub fn roadblock_connector(&self, id: MapId) -> Option<&RoadblockConnector> {
-        self.roadblock_connectors
-            .get(&id)
-            .map(|&i| &self.layers.roadblock_connectors[i])
+        self.roadblock_connectors.get(&id).map(|&i| &self.layers.roadblock_connectors[i])
     }
     /// A lane or a lane connector by id.
     pub fn lane_like(&self, id: MapId) -> Option<LaneLike<'_>> {
-        self.lane(id)
-            .map(LaneLike::Lane)
-            .or_else(|| self.connector(id).map(LaneLike::Connector))
+        self.lane(id).map(LaneLike::Lane).or_else(|| self.connector(id).map(LaneLike::Connector))
     }
     /// The roadblock or roadblock connector that holds a lane or lane connector.
     pub fn parent_block(&self, lane_like: MapId) -> Option<MapId> {
@@ -306,19 +261,13 @@ impl Map {
     /// Whether a point lies strictly inside a roadblock, intersection or carpark area (NAVSIM's drivable area).
     pub fn is_drivable(&self, p: Point2) -> bool {
         self.drivable.containing(p).any(|o| {
-            matches!(
-                o.key.0,
-                DrivableKind::Roadblock | DrivableKind::Intersection | DrivableKind::CarparkArea
-            )
+            matches!(o.key.0, DrivableKind::Roadblock | DrivableKind::Intersection | DrivableKind::CarparkArea)
         })
     }
 
     /// The intersection whose polygon strictly contains `p`.
     pub fn intersection_at(&self, p: Point2) -> Option<MapId> {
-        self.drivable
-            .containing(p)
-            .find(|o| o.key.0 == DrivableKind::Intersection)
-            .map(|o| o.key.1)
+        self.drivable.containing(p).find(|o| o.key.0 == DrivableKind::Intersection).map(|o| o.key.1)
     }
 
     /// Every map id, for uniqueness checks.
@@ -331,13 +280,7 @@ impl Map {
         v.extend(l.lane_connectors.iter().map(|x| x.id));
         v.extend(l.intersections.iter().map(|x| x.id));
         v.extend(l.stop_lines.iter().map(|x| x.id));
-        for a in [
-            &l.crosswalks,
-            &l.walkways,
-            &l.carpark_areas,
-            &l.generic_drivable_areas,
-            &l.road_segments,
-        ] {
+        for a in [&l.crosswalks, &l.walkways, &l.carpark_areas, &l.generic_drivable_areas, &l.road_segments] {
             v.extend(a.iter().map(|x| x.id));
         }
         v.extend(l.boundaries.iter().map(|x| x.id));

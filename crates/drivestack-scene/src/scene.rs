@@ -20,12 +20,8 @@ pub enum DrivingCommand {
 }
 
 impl DrivingCommand {
-    pub const ALL: [DrivingCommand; 4] = [
-        DrivingCommand::Left,
-        DrivingCommand::Straight,
-        DrivingCommand::Right,
-        DrivingCommand::Unknown,
-    ];
+    pub const ALL: [DrivingCommand; 4] =
+        [DrivingCommand::Left, DrivingCommand::Straight, DrivingCommand::Right, DrivingCommand::Unknown];
     pub fn one_hot(self) -> [u8; 4] {
         let mut v = [0; 4];
         v[self as usize] = 1;
@@ -96,20 +92,14 @@ pub struct Frame {
 impl Frame {
     /// Whether the light of a lane connector is red in this frame.
     pub fn is_red(&self, lane_connector_id: MapId) -> bool {
-        self.traffic_lights
-            .iter()
-            .any(|l| l.lane_connector_id == lane_connector_id && l.is_red())
+        self.traffic_lights.iter().any(|l| l.lane_connector_id == lane_connector_id && l.is_red())
     }
     /// The agents in the ego's rear-axle frame of this frame.
     pub fn agents_ego_local(&self) -> Vec<Agent> {
         let inv = self.ego.pose;
         self.agents
             .iter()
-            .map(|a| Agent {
-                pose: inv.relative(a.pose),
-                velocity: a.velocity.rotate(-inv.heading),
-                ..a.clone()
-            })
+            .map(|a| Agent { pose: inv.relative(a.pose), velocity: a.velocity.rotate(-inv.heading), ..a.clone() })
             .collect()
     }
 }
@@ -193,10 +183,7 @@ impl Scene {
     pub fn future_trajectory(&self) -> Trajectory {
         let origin = self.current_frame().ego.pose;
         Trajectory::new(
-            self.future_frames()
-                .iter()
-                .map(|f| origin.relative(f.ego.pose))
-                .collect(),
+            self.future_frames().iter().map(|f| origin.relative(f.ego.pose)).collect(),
             TRAJECTORY_INTERVAL_S,
         )
     }
@@ -204,10 +191,7 @@ impl Scene {
     pub fn history_trajectory(&self) -> Trajectory {
         let origin = self.current_frame().ego.pose;
         Trajectory::new(
-            self.history_frames()
-                .iter()
-                .map(|f| origin.relative(f.ego.pose))
-                .collect(),
+            self.history_frames().iter().map(|f| origin.relative(f.ego.pose)).collect(),
             TRAJECTORY_INTERVAL_S,
         )
     }

@@ -25,9 +25,7 @@ impl Trajectory {
         if n == 0 {
             return (0.0, 0.0);
         }
-        let d: Vec<f64> = (0..n)
-            .map(|i| self.poses[i].position().distance(other.poses[i].position()))
-            .collect();
+        let d: Vec<f64> = (0..n).map(|i| self.poses[i].position().distance(other.poses[i].position())).collect();
         (d.iter().sum::<f64>() / n as f64, d[n - 1])
     }
     /// Each pose mapped by `f`.

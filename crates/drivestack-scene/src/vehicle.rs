@@ -35,11 +35,7 @@ impl VehicleParameters {
     }
     /// The footprint box of a rear-axle pose.
     pub fn footprint(&self, rear_axle: Pose2) -> OrientedBox {
-        OrientedBox::new(
-            rear_axle.advance(self.rear_axle_to_center()),
-            self.length(),
-            self.width,
-        )
+        OrientedBox::new(rear_axle.advance(self.rear_axle_to_center()), self.length(), self.width)
     }
 }
 

@@ -31,16 +31,10 @@ impl<K: Clone> PolygonIndex<K> {
             .into_iter()
             .map(|(key, polygon)| {
                 let (lo, hi) = polygon.bounds();
-                IndexedPolygon {
-                    key,
-                    envelope: AABB::from_corners([lo.x, lo.y], [hi.x, hi.y]),
-                    polygon,
-                }
+                IndexedPolygon { key, envelope: AABB::from_corners([lo.x, lo.y], [hi.x, hi.y]), polygon }
             })
             .collect();
-        Self {
-            tree: RTree::bulk_load(objs),
-        }
+        Self { tree: RTree::bulk_load(objs) }
     }
 
     pub fn len(&self) -> usize {
@@ -52,9 +46,7 @@ impl<K: Clone> PolygonIndex<K> {
 
     /// Polygons that strictly contain `p`.
     pub fn containing(&self, p: Point2) -> impl Iterator<Item = &IndexedPolygon<K>> {
-        self.tree
-            .locate_in_envelope_intersecting(&AABB::from_point([p.x, p.y]))
-            .filter(move |o| o.polygon.contains(p))
+        self.tree.locate_in_envelope_intersecting(&AABB::from_point([p.x, p.y])).filter(move |o| o.polygon.contains(p))
     }
 
     /// Whether some polygon strictly contains `p`.
@@ -63,10 +55,7 @@ impl<K: Clone> PolygonIndex<K> {
     }
 
     /// Polygons that intersect `poly` (boundaries included).
-    pub fn intersecting<'a>(
-        &'a self,
-        poly: &'a Polygon,
-    ) -> impl Iterator<Item = &'a IndexedPolygon<K>> + 'a {
+    pub fn intersecting<'a>(&'a self, poly: &'a Polygon) -> impl Iterator<Item = &'a IndexedPolygon<K>> + 'a {
         let (lo, hi) = poly.bounds();
         self.tree
             .locate_in_envelope_intersecting(&AABB::from_corners([lo.x, lo.y], [hi.x, hi.y]))
@@ -75,8 +64,7 @@ impl<K: Clone> PolygonIndex<K> {
 
     /// Polygons whose bounding boxes meet the axis-aligned box [lo, hi].
     pub fn in_bounds(&self, lo: Point2, hi: Point2) -> impl Iterator<Item = &IndexedPolygon<K>> {
-        self.tree
-            .locate_in_envelope_intersecting(&AABB::from_corners([lo.x, lo.y], [hi.x, hi.y]))
+        self.tree.locate_in_envelope_intersecting(&AABB::from_corners([lo.x, lo.y], [hi.x, hi.y]))
     }
 }
 
@@ -87,24 +75,12 @@ mod tests {
     #[test]
     fn point_queries_are_strict() {
         let idx = PolygonIndex::new(vec![
-            (
-                1u64,
-                Polygon::rectangle(Point2::new(0.0, 0.0), Point2::new(2.0, 2.0)),
-            ),
-            (
-                2u64,
-                Polygon::rectangle(Point2::new(2.0, 0.0), Point2::new(4.0, 2.0)),
-            ),
+            (1u64, Polygon::rectangle(Point2::new(0.0, 0.0), Point2::new(2.0, 2.0))),
+            (2u64, Polygon::rectangle(Point2::new(2.0, 0.0), Point2::new(4.0, 2.0))),
         ]);
-        let keys: Vec<u64> = idx
-            .containing(Point2::new(1.0, 1.0))
-            .map(|o| o.key)
-            .collect();
+        let keys: Vec<u64> = idx.containing(Point2::new(1.0, 1.0)).map(|o| o.key).collect();
         assert_eq!(keys, vec![1]);
-        assert!(
-            !idx.any_contains(Point2::new(2.0, 1.0)),
-            "on the shared edge: in neither"
-        );
+        assert!(!idx.any_contains(Point2::new(2.0, 1.0)), "on the shared edge: in neither");
         let q = Polygon::rectangle(Point2::new(1.5, 0.5), Point2::new(2.5, 1.0));
         let mut hit: Vec<u64> = idx.intersecting(&q).map(|o| o.key).collect();
         hit.sort();

@@ -16,11 +16,7 @@ pub struct OrientedBox {
 
 impl OrientedBox {
     pub fn new(center: Pose2, length: f64, width: f64) -> Self {
-        Self {
-            center,
-            length,
-            width,
-        }
+        Self { center, length, width }
     }
 
     /// Corners in nuPlan's order: front-left, rear-left, rear-right, front-right.
@@ -29,12 +25,7 @@ impl OrientedBox {
         let v = u.perp();
         let c = self.center.position();
         let (hl, hw) = (self.length / 2.0, self.width / 2.0);
-        [
-            c + u * hl + v * hw,
-            c - u * hl + v * hw,
-            c - u * hl - v * hw,
-            c + u * hl - v * hw,
-        ]
+        [c + u * hl + v * hw, c - u * hl + v * hw, c - u * hl - v * hw, c + u * hl - v * hw]
     }
 
     /// The box as a polygon ring `[FL, RL, RR, FR]`.
@@ -82,11 +73,7 @@ impl OrientedBox {
 
     /// The box grown by `margin` on every side.
     pub fn inflated(&self, margin: f64) -> OrientedBox {
-        OrientedBox::new(
-            self.center,
-            self.length + 2.0 * margin,
-            self.width + 2.0 * margin,
-        )
+        OrientedBox::new(self.center, self.length + 2.0 * margin, self.width + 2.0 * margin)
     }
 }
 

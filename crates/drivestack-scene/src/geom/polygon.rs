@@ -67,9 +67,7 @@ pub fn segments_intersect(a: Point2, b: Point2, c: Point2, d: Point2) -> bool {
     let d2 = orient(c, d, b);
     let d3 = orient(a, b, c);
     let d4 = orient(a, b, d);
-    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
-        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
-    {
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0)) && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0)) {
         return true;
     }
     (d1 == 0.0 && on_segment(a, c, d))
@@ -80,22 +78,14 @@ pub fn segments_intersect(a: Point2, b: Point2, c: Point2, d: Point2) -> bool {
 
 impl Polygon {
     pub fn new(exterior: Ring) -> Self {
-        Self {
-            exterior,
-            holes: Vec::new(),
-        }
+        Self { exterior, holes: Vec::new() }
     }
     pub fn with_holes(exterior: Ring, holes: Vec<Ring>) -> Self {
         Self { exterior, holes }
     }
     /// An axis-aligned rectangle.
     pub fn rectangle(min: Point2, max: Point2) -> Self {
-        Self::new(vec![
-            min,
-            Point2::new(max.x, min.y),
-            max,
-            Point2::new(min.x, max.y),
-        ])
+        Self::new(vec![min, Point2::new(max.x, min.y), max, Point2::new(min.x, max.y)])
     }
 
     fn rings(&self) -> impl Iterator<Item = &Ring> {
@@ -161,8 +151,7 @@ impl Polygon {
         if self.covers(a) || self.covers(b) {
             return true;
         }
-        self.rings()
-            .any(|r| (0..r.len()).any(|i| segments_intersect(a, b, r[i], r[(i + 1) % r.len()])))
+        self.rings().any(|r| (0..r.len()).any(|i| segments_intersect(a, b, r[i], r[(i + 1) % r.len()])))
     }
 
     /// Signed area of a ring (positive when counter-clockwise).
@@ -174,11 +163,7 @@ impl Polygon {
     /// Area, holes subtracted.
     pub fn area(&self) -> f64 {
         Self::ring_signed_area(&self.exterior).abs()
-            - self
-                .holes
-                .iter()
-                .map(|h| Self::ring_signed_area(h).abs())
-                .sum::<f64>()
+            - self.holes.iter().map(|h| Self::ring_signed_area(h).abs()).sum::<f64>()
     }
 
     /// Area centroid, holes subtracted (the vertex mean for a degenerate polygon).
@@ -198,10 +183,7 @@ impl Polygon {
         }
         if area.abs() < 1e-15 {
             let n = self.exterior.len().max(1) as f64;
-            let sum = self
-                .exterior
-                .iter()
-                .fold(Point2::default(), |acc, &p| acc + p);
+            let sum = self.exterior.iter().fold(Point2::default(), |acc, &p| acc + p);
             return sum * (1.0 / n);
         }
         Point2::new(mx / area, my / area)
@@ -224,18 +206,13 @@ impl Polygon {
     pub fn map_points(&self, f: impl Fn(Point2) -> Point2) -> Polygon {
         Polygon {
             exterior: self.exterior.iter().map(|&p| f(p)).collect(),
-            holes: self
-                .holes
-                .iter()
-                .map(|h| h.iter().map(|&p| f(p)).collect())
-                .collect(),
+            holes: self.holes.iter().map(|h| h.iter().map(|&p| f(p)).collect()).collect(),
         }
     }
 
     /// Whether every coordinate is finite and every ring has at least 3 vertices.
     pub fn is_valid(&self) -> bool {
-        self.rings()
-            .all(|r| r.len() >= 3 && r.iter().all(|p| p.is_finite()))
+        self.rings().all(|r| r.len() >= 3 && r.iter().all(|p| p.is_finite()))
     }
 }
 
@@ -244,12 +221,7 @@ mod tests {
     use super::*;
 
     fn square(c: f64, h: f64) -> Ring {
-        vec![
-            Point2::new(c - h, c - h),
-            Point2::new(c + h, c - h),
-            Point2::new(c + h, c + h),
-            Point2::new(c - h, c + h),
-        ]
+        vec![Point2::new(c - h, c - h), Point2::new(c + h, c - h), Point2::new(c + h, c + h), Point2::new(c - h, c + h)]
     }
 
     #[test]
@@ -257,10 +229,7 @@ mod tests {
         let p = Polygon::with_holes(square(0.0, 2.0), vec![square(0.0, 0.5)]);
         assert!(p.contains(Point2::new(1.0, 1.0)));
         assert!(!p.contains(Point2::new(0.0, 0.0)), "inside the hole");
-        assert!(
-            !p.contains(Point2::new(2.0, 0.0)),
-            "on the exterior boundary"
-        );
+        assert!(!p.contains(Point2::new(2.0, 0.0)), "on the exterior boundary");
         assert!(!p.contains(Point2::new(0.5, 0.0)), "on the hole boundary");
         assert!(p.covers(Point2::new(2.0, 0.0)));
         assert!((p.area() - 15.0).abs() < 1e-12);
@@ -270,10 +239,7 @@ mod tests {
     fn intersection_cases() {
         let a = Polygon::new(square(0.0, 1.0));
         assert!(a.intersects(&Polygon::new(square(1.5, 1.0))), "overlap");
-        assert!(
-            a.intersects(&Polygon::new(square(2.0, 1.0))),
-            "corner touch counts"
-        );
+        assert!(a.intersects(&Polygon::new(square(2.0, 1.0))), "corner touch counts");
         assert!(!a.intersects(&Polygon::new(square(3.5, 1.0))), "apart");
         assert!(a.intersects(&Polygon::new(square(0.0, 0.2))), "contained");
         let holed = Polygon::with_holes(square(0.0, 5.0), vec![square(0.0, 2.0)]);
@@ -287,9 +253,6 @@ mod tests {
             vec![Polygon::rectangle(Point2::new(0.0, 0.0), Point2::new(1.0, 2.0)).exterior],
         );
         let c = p.centroid();
-        assert!(
-            (c.x - 2.5).abs() < 1e-12 && (c.y - 1.0).abs() < 1e-12,
-            "{c:?}"
-        );
+        assert!((c.x - 2.5).abs() < 1e-12 && (c.y - 1.0).abs() < 1e-12, "{c:?}");
     }
 }

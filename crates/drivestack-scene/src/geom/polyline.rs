@@ -80,10 +80,7 @@ impl Polyline {
         if n < 2 {
             return 0;
         }
-        match self
-            .stations
-            .binary_search_by(|v| v.partial_cmp(&s).unwrap_or(std::cmp::Ordering::Less))
-        {
+        match self.stations.binary_search_by(|v| v.partial_cmp(&s).unwrap_or(std::cmp::Ordering::Less)) {
             Ok(i) => i.min(n - 2),
             Err(i) => i.saturating_sub(1).min(n - 2),
         }
@@ -108,11 +105,7 @@ impl Polyline {
                 let i = self.segment_at(s);
                 let (a, b) = (self.points[i], self.points[i + 1]);
                 let seg = self.stations[i + 1] - self.stations[i];
-                let t = if seg > 0.0 {
-                    (s - self.stations[i]) / seg
-                } else {
-                    0.0
-                };
+                let t = if seg > 0.0 { (s - self.stations[i]) / seg } else { 0.0 };
                 let p = a.lerp(b, t);
                 Pose2::new(p.x, p.y, (b - a).angle())
             }
@@ -130,13 +123,7 @@ impl Polyline {
         let n = self.points.len();
         if n < 2 {
             let q = self.points.first().copied().unwrap_or_default();
-            return PolylineProjection {
-                station: 0.0,
-                lateral: 0.0,
-                heading: 0.0,
-                segment: 0,
-                point: q,
-            };
+            return PolylineProjection { station: 0.0, lateral: 0.0, heading: 0.0, segment: 0, point: q };
         }
         let last = last.min(n - 1).max(1);
         let first = first.min(last - 1);
@@ -145,11 +132,7 @@ impl Polyline {
             let (a, b) = (self.points[i], self.points[i + 1]);
             let d = b - a;
             let l2 = d.dot(d);
-            let t = if l2 > 0.0 {
-                ((p - a).dot(d) / l2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
+            let t = if l2 > 0.0 { ((p - a).dot(d) / l2).clamp(0.0, 1.0) } else { 0.0 };
             let q = a + d * t;
             let dist2 = (p - q).dot(p - q);
             if dist2 < best.0 {
@@ -161,19 +144,9 @@ impl Polyline {
         let d = b - a;
         let q = a + d * t;
         let heading = d.angle();
-        let lateral = if d.norm() > 0.0 {
-            d.cross(p - a) / d.norm()
-        } else {
-            0.0
-        };
+        let lateral = if d.norm() > 0.0 { d.cross(p - a) / d.norm() } else { 0.0 };
         let station = self.stations[i] + t * (self.stations[i + 1] - self.stations[i]);
-        PolylineProjection {
-            station,
-            lateral,
-            heading,
-            segment: i,
-            point: q,
-        }
+        PolylineProjection { station, lateral, heading, segment: i, point: q }
     }
 
     /// The polyline shifted sideways by `d` (positive = left), using the bisector normal at inner vertices.
@@ -211,11 +184,7 @@ impl Polyline {
             return self.clone();
         }
         let k = (len / step).ceil().max(1.0) as usize;
-        Polyline::new(
-            (0..=k)
-                .map(|i| self.interpolate(len * i as f64 / k as f64).position())
-                .collect(),
-        )
+        Polyline::new((0..=k).map(|i| self.interpolate(len * i as f64 / k as f64).position()).collect())
     }
 
     /// The part between arc lengths `s0` and `s1` (clamped), with interpolated end points.
@@ -258,36 +227,20 @@ mod tests {
 
     #[test]
     fn projection_gives_station_lateral_heading() {
-        let l = Polyline::new(vec![
-            Point2::new(0.0, 0.0),
-            Point2::new(10.0, 0.0),
-            Point2::new(10.0, 10.0),
-        ]);
+        let l = Polyline::new(vec![Point2::new(0.0, 0.0), Point2::new(10.0, 0.0), Point2::new(10.0, 10.0)]);
         assert_eq!(l.length(), 20.0);
         let p = l.project(Point2::new(4.0, 1.5));
-        assert!(
-            (p.station - 4.0).abs() < 1e-12 && (p.lateral - 1.5).abs() < 1e-12 && p.heading == 0.0
-        );
+        assert!((p.station - 4.0).abs() < 1e-12 && (p.lateral - 1.5).abs() < 1e-12 && p.heading == 0.0);
         let q = l.project(Point2::new(11.0, 5.0));
         assert!((q.station - 15.0).abs() < 1e-12);
-        assert!(
-            (q.lateral + 1.0).abs() < 1e-12,
-            "right of the upward segment"
-        );
+        assert!((q.lateral + 1.0).abs() < 1e-12, "right of the upward segment");
         let pose = l.interpolate(15.0);
-        assert!(
-            (pose.y - 5.0).abs() < 1e-12
-                && (pose.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12
-        );
+        assert!((pose.y - 5.0).abs() < 1e-12 && (pose.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     }
 
     #[test]
     fn offset_of_a_corner_keeps_distance() {
-        let l = Polyline::new(vec![
-            Point2::new(0.0, 0.0),
-            Point2::new(10.0, 0.0),
-            Point2::new(10.0, 10.0),
-        ]);
+        let l = Polyline::new(vec![Point2::new(0.0, 0.0), Point2::new(10.0, 0.0), Point2::new(10.0, 10.0)]);
         let o = l.offset(1.0);
         assert!(o.points()[1].distance(Point2::new(9.0, 1.0)) < 1e-12, "{:?}", o.points()[1]);
         let s = l.slice(5.0, 12.0);

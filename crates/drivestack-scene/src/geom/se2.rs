@@ -15,11 +15,7 @@ pub struct Pose2 {
 }
 
 impl Pose2 {
-    pub const IDENTITY: Pose2 = Pose2 {
-        x: 0.0,
-        y: 0.0,
-        heading: 0.0,
-    };
+    pub const IDENTITY: Pose2 = Pose2 { x: 0.0, y: 0.0, heading: 0.0 };
 
     pub const fn new(x: f64, y: f64, heading: f64) -> Self {
         Self { x, y, heading }
@@ -40,11 +36,7 @@ impl Pose2 {
     /// The inverse transform.
     pub fn inverse(self) -> Pose2 {
         let (s, c) = self.heading.sin_cos();
-        Pose2::new(
-            -c * self.x - s * self.y,
-            s * self.x - c * self.y,
-            normalize_angle(-self.heading),
-        )
+        Pose2::new(-c * self.x - s * self.y, s * self.x - c * self.y, normalize_angle(-self.heading))
     }
     /// Maps a point from this pose's local frame to the parent frame.
     pub fn transform_point(self, p: Point2) -> Point2 {

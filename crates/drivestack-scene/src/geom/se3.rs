@@ -16,22 +16,12 @@ pub struct Quaternion {
 }
 
 impl Quaternion {
-    pub const IDENTITY: Quaternion = Quaternion {
-        w: 1.0,
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-    };
+    pub const IDENTITY: Quaternion = Quaternion { w: 1.0, x: 0.0, y: 0.0, z: 0.0 };
 
     /// Rotation about +z by `yaw`.
     pub fn from_yaw(yaw: f64) -> Self {
         let (s, c) = (yaw / 2.0).sin_cos();
-        Quaternion {
-            w: c,
-            x: 0.0,
-            y: 0.0,
-            z: s,
-        }
+        Quaternion { w: c, x: 0.0, y: 0.0, z: s }
     }
 
     /// Yaw as pyquaternion's `yaw_pitch_roll[0]` computes it (what navsim and OpenScene use):
@@ -40,12 +30,7 @@ impl Quaternion {
         let n2 = self.w * self.w + self.x * self.x + self.y * self.y + self.z * self.z;
         let q = if (1.0 - n2).abs() >= 1e-14 {
             let n = n2.sqrt();
-            Quaternion {
-                w: self.w / n,
-                x: self.x / n,
-                y: self.y / n,
-                z: self.z / n,
-            }
+            Quaternion { w: self.w / n, x: self.x / n, y: self.y / n, z: self.z / n }
         } else {
             self
         };
@@ -57,33 +42,16 @@ impl Quaternion {
         let n = (self.w * self.w + self.x * self.x + self.y * self.y + self.z * self.z).sqrt();
         let (w, x, y, z) = (self.w / n, self.x / n, self.y / n, self.z / n);
         [
-            [
-                1.0 - 2.0 * (y * y + z * z),
-                2.0 * (x * y - w * z),
-                2.0 * (x * z + w * y),
-            ],
-            [
-                2.0 * (x * y + w * z),
-                1.0 - 2.0 * (x * x + z * z),
-                2.0 * (y * z - w * x),
-            ],
-            [
-                2.0 * (x * z - w * y),
-                2.0 * (y * z + w * x),
-                1.0 - 2.0 * (x * x + y * y),
-            ],
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
         ]
     }
 }
 
 impl From<[f64; 4]> for Quaternion {
     fn from(a: [f64; 4]) -> Self {
-        Quaternion {
-            w: a[0],
-            x: a[1],
-            y: a[2],
-            z: a[3],
-        }
+        Quaternion { w: a[0], x: a[1], y: a[2], z: a[3] }
     }
 }
 impl From<Quaternion> for [f64; 4] {
@@ -101,10 +69,8 @@ pub struct Pose3 {
 }
 
 impl Pose3 {
-    pub const IDENTITY: Pose3 = Pose3 {
-        rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-        translation: [0.0; 3],
-    };
+    pub const IDENTITY: Pose3 =
+        Pose3 { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation: [0.0; 3] };
 
     pub fn transform_point(&self, p: [f64; 3]) -> [f64; 3] {
         let r = &self.rotation;
@@ -117,21 +83,14 @@ impl Pose3 {
     }
     pub fn inverse(&self) -> Pose3 {
         let r = &self.rotation;
-        let rt = [
-            [r[0][0], r[1][0], r[2][0]],
-            [r[0][1], r[1][1], r[2][1]],
-            [r[0][2], r[1][2], r[2][2]],
-        ];
+        let rt = [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]];
         let t = &self.translation;
         let nt = [
             -(rt[0][0] * t[0] + rt[0][1] * t[1] + rt[0][2] * t[2]),
             -(rt[1][0] * t[0] + rt[1][1] * t[1] + rt[1][2] * t[2]),
             -(rt[2][0] * t[0] + rt[2][1] * t[1] + rt[2][2] * t[2]),
         ];
-        Pose3 {
-            rotation: rt,
-            translation: nt,
-        }
+        Pose3 { rotation: rt, translation: nt }
     }
     /// `self ∘ other`.
     pub fn compose(&self, other: &Pose3) -> Pose3 {
@@ -143,9 +102,6 @@ impl Pose3 {
                 *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
             }
         }
-        Pose3 {
-            rotation: r,
-            translation: self.transform_point(other.translation),
-        }
+        Pose3 { rotation: r, translation: self.transform_point(other.translation) }
     }
 }
