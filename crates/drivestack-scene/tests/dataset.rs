@@ -555,3 +555,48 @@ fn stats_count_splits_commands_speeds_and_agents() {
     let json = serde_json::to_value(&st).unwrap();
     assert_eq!(json["scenes_per_split"]["train"], 3);
 }
+
+#[test]
+fn check_reports_manifest_inconsistencies_and_missing_maps() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    let scenes = write_example(&dir, &[0, 1, 2, 3]);
+    edit_json(&dir.join(MANIFEST_FILE), |v| {
+        v["counts"]["scenes"] = serde_json::json!(5);
+        v["counts"]["scenes_per_split"]["test"] = serde_json::json!(0);
+        v["splits"]["train"] = serde_json::json!(["log-0001", "log-0002"]);
+    });
+    fs::remove_file(dir.join("maps/tiny.json")).unwrap();
+    let report = check(&dir);
+    let text = report.to_string();
+    let has = |file: &str, field: &str, needle: &str| {
+        report
+            .problems
+            .iter()
+            .any(|p| p.file == file && p.field.as_deref() == Some(field) && p.message.contains(needle))
+    };
+    assert!(has(MANIFEST_FILE, "counts.scenes", "5, but logs list 4 scenes"), "{text}");
+    assert!(has(MANIFEST_FILE, "counts.scenes_per_split.test", "0, but logs list 1"), "{text}");
+    assert!(has(MANIFEST_FILE, "splits.train", "log \"log-0002\" is not a log of this split"), "{text}");
+    assert!(report.problems_of("maps/tiny.json").any(|p| p.message.contains("missing")), "{text}");
+    let rel = format!("scenes/log-0001/{}.json", scenes[0].1.token);
+    assert!(has(&rel, "scene.map_name", "map \"tiny\" does not exist"), "{text}");
+    // The manifest was edited after writing, the scenes were not.
+    assert_eq!(report.problems_of(&rel).count(), 1, "{text}");
+}
+
+#[test]
+fn reader_and_writer_can_be_shared_across_threads() {
+    fn assert_sync<T: Sync + Send>() {}
+    assert_sync::<Dataset>();
+    assert_sync::<DatasetWriter>();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    let scenes = write_example(&dir, &[0, 1, 2, 3]);
+    let ds = Dataset::open(&dir).unwrap();
+    let loaded: Vec<Scene> = std::thread::scope(|s| {
+        let handles: Vec<_> = scenes.iter().map(|(_, sc)| s.spawn(|| ds.scene(&sc.token).unwrap())).collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(loaded, scenes.into_iter().map(|(_, s)| s).collect::<Vec<_>>());
+}

@@ -59,17 +59,21 @@ fn star_ring(c: Point2, jitter: &[f64], radii: &[f64]) -> Ring {
         .collect()
 }
 
-/// Star-shaped polygons around a centre in ±20 m: 6–11 vertices at radii 2–5 m (jitter < ½ step, so every
-/// edge stays more than 1.4 m from the centre) and optionally a star-shaped hole of radii 0.3–1 m.
-fn star_polygon() -> impl Strategy<Value = Polygon> {
+/// Star-shaped polygons around a centre in ±20 m (returned too): 6–11 vertices at radii 2–5 m (jitter < ½ step,
+/// so every edge stays more than 1.4 m from the centre) and optionally a star-shaped hole of radii 0.3–1 m.
+fn star_polygon_with_center() -> impl Strategy<Value = (Polygon, Point2)> {
     (point(20.0), 6..12usize, 5..9usize, any::<bool>())
         .prop_flat_map(|(c, n, m, holed)| {
             (Just(c), vec(0.0..0.5f64, n), vec(2.0..5.0f64, n), vec(0.0..0.5f64, m), vec(0.3..1.0f64, m), Just(holed))
         })
         .prop_map(|(c, j, r, hj, hr, holed)| {
             let holes = if holed { vec![star_ring(c, &hj, &hr)] } else { vec![] };
-            Polygon::with_holes(star_ring(c, &j, &r), holes)
+            (Polygon::with_holes(star_ring(c, &j, &r), holes), c)
         })
+}
+
+fn star_polygon() -> impl Strategy<Value = Polygon> {
+    star_polygon_with_center().prop_map(|(p, _)| p)
 }
 
 fn segment_distance(p: Point2, a: Point2, b: Point2) -> f64 {
@@ -226,8 +230,9 @@ proptest! {
     fn vertices_and_edge_midpoints_are_not_strictly_contained(poly in star_polygon()) {
         for r in std::iter::once(&poly.exterior).chain(&poly.holes) {
             for (a, b) in ring_segments(r) {
-                prop_assert!(!poly.contains(a), "vertex {a:?}");
-                prop_assert!(poly.covers(a), "vertex {a:?}");
+                let mid = a.lerp(b, 0.5);
+                prop_assert!(!poly.contains(a) && poly.covers(a), "vertex {a:?}");
+                prop_assert!(!poly.contains(mid) && poly.covers(mid), "edge midpoint {mid:?}");
             }
         }
         // Points just inside the exterior (towards the centre) are contained; just outside are not.
@@ -264,11 +269,19 @@ proptest! {
     }
 
     #[test]
-    fn polygon_intersects_is_symmetric(a in star_polygon(), b in star_polygon(), shift in point(8.0)) {
-        let b = b.map_points(|p| p - b.centroid() + a.centroid() + shift);
+    fn polygon_intersects_is_symmetric(a in star_polygon_with_center(), b in star_polygon(), shift in point(8.0)) {
+        let (a, c) = a;
+        let b = b.map_points(|p| p - b.centroid() + c + shift);
         prop_assert_eq!(a.intersects(&b), b.intersects(&a));
-        // A polygon always intersects itself and a shrunken copy of itself inside it.
         prop_assert!(a.intersects(&a));
+        // The hole scaled by ½ about the star centre lies inside the hole: no shared point, either way.
+        if let Some(h) = a.holes.first() {
+            let inner = Polygon::new(h.iter().map(|&p| c + (p - c) * 0.5).collect());
+            prop_assert!(!a.intersects(&inner) && !inner.intersects(&a));
+            // Scaled by 1.4 its boundary leaves the hole, into the polygon: they intersect.
+            let outer = Polygon::new(h.iter().map(|&p| c + (p - c) * 1.4).collect());
+            prop_assert!(a.intersects(&outer) && outer.intersects(&a));
+        }
     }
 
     #[test]

@@ -205,6 +205,7 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
 
     // Maps.
     let mut maps: BTreeMap<String, MapIds> = BTreeMap::new();
+    let mut missing_maps: BTreeSet<String> = BTreeSet::new();
     let mut map_files: BTreeSet<String> =
         on_disk.iter().filter(|r| matches!(place(r), Place::Map { .. })).cloned().collect();
     if let Some(m) = &c.manifest {
@@ -212,7 +213,10 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
     }
     for rel in &map_files {
         let Place::Map { name } = place(rel) else { continue };
-        let Some(bytes) = c.read(rel) else { continue };
+        let Some(bytes) = c.read(rel) else {
+            missing_maps.insert(name.to_string());
+            continue;
+        };
         c.report.maps_checked += 1;
         match parse_map(&dir.join(rel), &bytes) {
             Ok(map) => {
@@ -275,9 +279,9 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
         for (f, msg) in scene_problems(&scene) {
             c.problem(rel, Some(&f), msg);
         }
-        if let Some(entry) = c.manifest.as_ref().and_then(|m| m.logs.get(log)).cloned() {
-            if entry.map != scene.map_name {
-                let msg = format!("{:?}, but the manifest gives log {log:?} the map {:?}", scene.map_name, entry.map);
+        if let Some(map) = c.manifest.as_ref().and_then(|m| m.logs.get(log)).map(|e| e.map.clone()) {
+            if map != scene.map_name {
+                let msg = format!("{:?}, but the manifest gives log {log:?} the map {map:?}", scene.map_name);
                 c.problem(rel, Some("scene.map_name"), msg);
             }
         }
@@ -304,7 +308,7 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
                     }
                 }
             }
-            None if !map_files.contains(&map_rel_path(&scene.map_name)) => {
+            None if missing_maps.contains(&scene.map_name) || !map_files.contains(&map_rel_path(&scene.map_name)) => {
                 let msg = format!("map {:?} does not exist (no {})", scene.map_name, map_rel_path(&scene.map_name));
                 c.problem(rel, Some("scene.map_name"), msg);
             }
@@ -343,6 +347,7 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
     }
 
     // Images: referenced ones and every image file on disk.
+    let disk_set: BTreeSet<&str> = on_disk.iter().map(String::as_str).collect();
     let mut image_files: BTreeSet<String> = images.keys().cloned().collect();
     image_files.extend(on_disk.iter().filter(|r| matches!(place(r), Place::Image)).cloned());
     for rel in &image_files {
@@ -357,7 +362,7 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
             continue;
         };
         c.report.images_checked += 1;
-        if referenced.is_none() && on_disk.contains(rel) {
+        if referenced.is_none() && all_scenes_parsed && disk_set.contains(rel.as_str()) {
             c.problem(rel, None, "image not referenced by any scene");
         }
         let expected = if rel.ends_with(".png") {

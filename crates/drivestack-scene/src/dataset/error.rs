@@ -38,11 +38,12 @@ pub enum DatasetError {
     /// The directory has no manifest.
     #[error("{}: no manifest.json: not a dataset, or one whose writer did not finish", path.display())]
     MissingManifest { path: PathBuf },
-    /// Content that parses but breaks a rule of the format (also what the writer refuses).
-    #[error("{}: field `{field}`: {message}", path.display())]
+    /// Content that parses but breaks a rule of the format (also what the writer refuses); `field` is empty when
+    /// the problem is the file as a whole.
+    #[error("{}: {}", path.display(), with_field(field, message))]
     Invalid { path: PathBuf, field: String, message: String },
     /// Several rule violations in one file (the writer refuses a scene or map with all of them listed).
-    #[error("{}: {}", path.display(), problems.iter().map(|(f, m)| format!("field `{f}`: {m}")).collect::<Vec<_>>().join("; "))]
+    #[error("{}: {}", path.display(), problems.iter().map(|(f, m)| with_field(f, m)).collect::<Vec<_>>().join("; "))]
     InvalidMany { path: PathBuf, problems: Vec<(String, String)> },
     /// No scene of that token in the manifest.
     #[error("{}: no scene with token `{token}`", path.display())]
@@ -83,7 +84,7 @@ impl DatasetError {
             DatasetError::Parse { field, .. } => field.as_deref(),
             DatasetError::WrongFormat { .. } => Some("format"),
             DatasetError::WrongVersion { .. } => Some("format_version"),
-            DatasetError::Invalid { field, .. } => Some(field),
+            DatasetError::Invalid { field, .. } => Some(field.as_str()).filter(|f| !f.is_empty()),
             DatasetError::InvalidMany { problems, .. } => problems.first().map(|(f, _)| f.as_str()),
             _ => None,
         }
@@ -102,7 +103,7 @@ impl DatasetError {
             }
             DatasetError::Invalid { message, .. } => message.clone(),
             DatasetError::InvalidMany { problems, .. } => {
-                problems.iter().map(|(f, m)| format!("field `{f}`: {m}")).collect::<Vec<_>>().join("; ")
+                problems.iter().map(|(f, m)| with_field(f, m)).collect::<Vec<_>>().join("; ")
             }
             other => {
                 let full = other.to_string();
@@ -118,6 +119,15 @@ impl DatasetError {
 
     pub(crate) fn invalid(path: impl Into<PathBuf>, field: impl Into<String>, message: impl Into<String>) -> Self {
         DatasetError::Invalid { path: path.into(), field: field.into(), message: message.into() }
+    }
+}
+
+/// "field `f`: message", or the message alone when there is no field.
+fn with_field(field: &str, message: &str) -> String {
+    if field.is_empty() {
+        message.to_string()
+    } else {
+        format!("field `{field}`: {message}")
     }
 }
 

@@ -84,7 +84,7 @@ pub fn stats(dir: impl AsRef<Path>) -> Result<DatasetStats> {
             *scenes_per_split.entry(log.split.clone()).or_default() += 1;
         }
         if let (Some(a), Some(b)) = (scene.frames.first(), scene.frames.last()) {
-            duration_sum += (b.timestamp_us - a.timestamp_us) as f64 / 1e6;
+            duration_sum += (b.timestamp_us as f64 - a.timestamp_us as f64) / 1e6;
         }
         for s in &scene.situations {
             *situations.entry(s.name().to_string()).or_default() += 1;

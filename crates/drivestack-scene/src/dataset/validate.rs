@@ -96,8 +96,8 @@ pub(crate) fn scene_problems(scene: &Scene) -> FieldProblems {
             out.push((at("token"), format!("token {:?} also used by frames[{j}]", f.token)));
         }
         if i > 0 {
-            let dt = f.timestamp_us - scene.frames[i - 1].timestamp_us;
-            if (dt - FRAME_INTERVAL_US).abs() > FRAME_INTERVAL_TOLERANCE_US {
+            let dt = f.timestamp_us.saturating_sub(scene.frames[i - 1].timestamp_us);
+            if dt.saturating_sub(FRAME_INTERVAL_US).saturating_abs() > FRAME_INTERVAL_TOLERANCE_US {
                 out.push((
                     at("timestamp_us"),
                     format!(
