@@ -7,7 +7,8 @@ pub fn normalize_angle(a: f64) -> f64 {
     a.sin().atan2(a.cos())
 }
 
-/// Wraps an angle to [−π, π) as nuPlan's `principal_value` does (`(a + π) mod 2π − π`).
+/// Wraps an angle to [−π, π) as nuPlan's `principal_value` does (`(a + π) mod 2π − π`); like numpy, the float just
+/// below −π rounds to +π.
 pub fn principal_value(a: f64) -> f64 {
     (a + PI).rem_euclid(TAU) - PI
 }

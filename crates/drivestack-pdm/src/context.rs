@@ -1,0 +1,270 @@
+//! Shared preprocessing of one metric cache (built once, used by every proposal): the drivable map as an
+//! R-tree (PDMS.md §4.1) and the per-step observation of agent boxes and red-light polygons.
+
+use crate::cache::{AgentType, MapObjectType, MetricCache};
+use crate::state::State;
+use drivestack_scene::geom::{OrientedBox, Point2, Polygon, PolygonIndex, Pose2};
+use drivestack_scene::PACIFICA;
+use std::collections::BTreeSet;
+
+/// Which observation a metric version uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Version {
+    /// navsim v1.1: 51 steps, no traffic lights, no initial-overlap removal.
+    V1,
+    /// navsim main: 41 steps, red lights of on-route lane connectors, log replay drops tracks overlapping the
+    /// ego at t = 0.
+    V2,
+}
+
+fn ring(points: &[[f64; 2]]) -> Vec<Point2> {
+    let mut r: Vec<Point2> = points.iter().map(|p| Point2::new(p[0], p[1])).collect();
+    if r.len() > 1 && r.first() == r.last() {
+        r.pop();
+    }
+    r
+}
+
+/// The drivable-area map (`PDMDrivableMap`) with the derived per-polygon flags the ego-area test needs.
+#[derive(Debug, Clone)]
+pub struct DrivableMap {
+    index: PolygonIndex<u32>,
+    kinds: Vec<MapObjectType>,
+    on_route: Vec<bool>,
+}
+
+impl DrivableMap {
+    pub fn new(cache: &MetricCache) -> Self {
+        let route: BTreeSet<&str> = cache.route_lane_ids.iter().map(String::as_str).collect();
+        let items = cache.map.iter().enumerate().map(|(i, m)| {
+            let holes = m.holes.iter().flatten().map(|h| ring(h)).collect();
+            (i as u32, Polygon::with_holes(ring(&m.polygon), holes))
+        });
+        Self {
+            index: PolygonIndex::new(items),
+            kinds: cache.map.iter().map(|m| m.kind).collect(),
+            on_route: cache.map.iter().map(|m| m.kind.is_lane() && route.contains(m.token.as_str())).collect(),
+        }
+    }
+
+    /// Whether `p` lies strictly inside an INTERSECTION polygon (`is_in_layer`, predicate "within").
+    pub fn in_intersection(&self, p: Point2) -> bool {
+        self.index.containing(p).any(|o| self.kinds[o.key as usize] == MapObjectType::Intersection)
+    }
+
+    /// Ego areas of one footprint (§4.2) plus the centre- and rear-axle-in-intersection flags. The map is
+    /// queried once with the footprint's bounds (every tested point lies inside them), then each point is
+    /// tested against those candidates only.
+    pub fn ego_area(&self, corners: &[Point2; 4], center: Point2, rear_axle: Point2) -> EgoArea {
+        const MAX_CANDIDATES: usize = 32;
+        let mut lo = corners[0];
+        let mut hi = corners[0];
+        for p in &corners[1..] {
+            lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+            hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+        }
+        let mut cands: Vec<(u32, &Polygon)> = Vec::with_capacity(MAX_CANDIDATES);
+        for o in self.index.in_bounds(lo, hi) {
+            cands.push((o.key, &o.polygon));
+        }
+        let mut multiple_lane_keys = 0usize;
+        let mut some_lane_has_all = false;
+        let mut corner_drivable = [false; 4];
+        for &(key, poly) in &cands {
+            let kind = self.kinds[key as usize];
+            if !(kind.is_lane() || kind.is_drivable()) {
+                continue;
+            }
+            let mut mask = 0u8;
+            for (c, &p) in corners.iter().enumerate() {
+                if poly.contains(p) {
+                    mask |= 1 << c;
+                    corner_drivable[c] |= kind.is_drivable();
+                }
+            }
+            if kind.is_lane() && mask != 0 {
+                multiple_lane_keys += 1;
+                some_lane_has_all |= mask == 0b1111;
+            }
+        }
+        let mut area = EgoArea {
+            multiple_lanes: multiple_lane_keys > 1 && !some_lane_has_all,
+            non_drivable: corner_drivable.iter().any(|&d| !d),
+            oncoming: true,
+            center_in_intersection: false,
+            rear_axle_in_intersection: false,
+        };
+        for &(key, poly) in &cands {
+            let k = key as usize;
+            if self.on_route[k] && area.oncoming && poly.contains(center) {
+                area.oncoming = false;
+            }
+            if self.kinds[k] == MapObjectType::Intersection {
+                area.center_in_intersection |= poly.contains(center);
+                area.rear_axle_in_intersection |= poly.contains(rear_axle);
+            }
+        }
+        area
+    }
+}
+
+/// Ego areas of one proposal at one step (`EgoAreaIndex`) and the centre-in-intersection flag of DDC/LK.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EgoArea {
+    pub multiple_lanes: bool,
+    pub non_drivable: bool,
+    pub oncoming: bool,
+    pub center_in_intersection: bool,
+    /// TTC's intersection test uses the rear axle (§4.8).
+    pub rear_axle_in_intersection: bool,
+}
+
+/// One object of the observation at one step.
+#[derive(Debug, Clone)]
+pub struct ObsObject {
+    /// Index into [`Observation::tracks`] (agents) or `u32::MAX` for a red light.
+    pub track: u32,
+    pub polygon: Polygon,
+    /// The agent's box (None for a red light).
+    pub bbox: Option<OrientedBox>,
+    lo: Point2,
+    hi: Point2,
+}
+
+impl ObsObject {
+    pub fn is_red_light(&self) -> bool {
+        self.track == u32::MAX
+    }
+    /// Centroid of the polygon at this step.
+    pub fn centroid(&self) -> Point2 {
+        match &self.bbox {
+            Some(b) => b.center.position(),
+            None => self.polygon.centroid(),
+        }
+    }
+    /// shapely `intersects` with an ego footprint box (touching counts).
+    pub fn intersects(&self, ego: &OrientedBox, ego_lo: Point2, ego_hi: Point2) -> bool {
+        if ego_hi.x < self.lo.x || self.hi.x < ego_lo.x || ego_hi.y < self.lo.y || self.hi.y < ego_lo.y {
+            return false;
+        }
+        match &self.bbox {
+            Some(b) => b.intersects(ego),
+            None => self.polygon.intersects(&ego.polygon()),
+        }
+    }
+}
+
+/// What the scorer knows of a track: its first appearance (`unique_objects`).
+#[derive(Debug, Clone)]
+pub struct TrackInfo {
+    pub token: String,
+    pub kind: AgentType,
+    /// Not an agent (static object) or |velocity| ≤ 0.05 m/s at the first appearance.
+    pub stopped: bool,
+}
+
+/// The per-step observation (`PDMObservation` after the traffic-agent policy).
+#[derive(Debug, Clone)]
+pub struct Observation {
+    pub steps: Vec<Vec<ObsObject>>,
+    pub tracks: Vec<TrackInfo>,
+    /// Tracks removed because their box overlaps the ego footprint at t = 0 (v2 log replay).
+    pub dropped: Vec<String>,
+}
+
+/// Bounds of a box (via its corners).
+pub fn box_bounds(b: &OrientedBox) -> (Point2, Point2) {
+    let c = b.corners();
+    let mut lo = c[0];
+    let mut hi = c[0];
+    for p in &c[1..] {
+        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    (lo, hi)
+}
+
+/// The ego footprint box of a rear-axle state.
+pub fn ego_box(s: &State) -> OrientedBox {
+    PACIFICA.footprint(Pose2::new(s[0], s[1], s[2]))
+}
+
+impl Observation {
+    /// The observation of `version` from the cache's agents (and, for v2, its traffic lights).
+    pub fn new(cache: &MetricCache, version: Version, initial: &State) -> Self {
+        let mut obs = Self::from_agents(&cache.agents, version, initial);
+        if version == Version::V2 {
+            obs.add_red_lights(cache);
+        }
+        obs
+    }
+
+    /// Agent boxes only (v1 has no traffic lights).
+    pub fn from_agents(agents: &[crate::cache::AgentTrack], version: Version, initial: &State) -> Self {
+        let n_steps = match version {
+            Version::V1 => crate::cache::V1_STEPS,
+            Version::V2 => crate::cache::V2_STEPS,
+        };
+        let ego0 = ego_box(initial);
+        let mut dropped = Vec::new();
+        let mut tracks = Vec::new();
+        let mut steps: Vec<Vec<ObsObject>> = vec![Vec::new(); n_steps];
+        for a in agents {
+            let boxes: Vec<Option<OrientedBox>> = (0..n_steps)
+                .map(|t| {
+                    a.states
+                        .get(t)
+                        .copied()
+                        .flatten()
+                        .map(|s| OrientedBox::new(Pose2::new(s[0], s[1], s[2]), a.length, a.width))
+                })
+                .collect();
+            if version == Version::V2 && boxes[0].is_some_and(|b| b.intersects(&ego0)) {
+                dropped.push(a.token.clone());
+                continue;
+            }
+            let Some(first) = a.states.iter().take(n_steps).flatten().next() else { continue };
+            let speed = first[3].hypot(first[4]);
+            let ti = tracks.len() as u32;
+            tracks.push(TrackInfo {
+                token: a.token.clone(),
+                kind: a.kind,
+                stopped: !a.kind.is_agent() || speed <= 0.05,
+            });
+            for (t, b) in boxes.into_iter().enumerate() {
+                if let Some(b) = b {
+                    let (lo, hi) = box_bounds(&b);
+                    steps[t].push(ObsObject { track: ti, polygon: b.polygon(), bbox: Some(b), lo, hi });
+                }
+            }
+        }
+        Self { steps, tracks, dropped }
+    }
+
+    /// Red lights of on-route lane connectors as per-step obstacles (`red_light_<id>`, v2).
+    fn add_red_lights(&mut self, cache: &MetricCache) {
+        {
+            let steps = &mut self.steps;
+            let route: BTreeSet<&str> = cache.route_lane_ids.iter().map(String::as_str).collect();
+            for l in &cache.traffic_lights {
+                if !route.contains(l.lane_connector_id.as_str()) {
+                    continue;
+                }
+                let poly = match &l.polygon {
+                    Some(p) => Some(Polygon::new(ring(p))),
+                    None => cache.map.iter().find(|m| m.token == l.lane_connector_id).map(|m| {
+                        Polygon::with_holes(ring(&m.polygon), m.holes.iter().flatten().map(|h| ring(h)).collect())
+                    }),
+                };
+                // An on-route light whose connector is not in the map has no polygon: nothing to run.
+                let Some(poly) = poly else { continue };
+                let (lo, hi) = poly.bounds();
+                for (t, step) in steps.iter_mut().enumerate() {
+                    if l.red.at(t) {
+                        step.push(ObsObject { track: u32::MAX, polygon: poly.clone(), bbox: None, lo, hi });
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,41 @@
+//! # drivestack-pdm
+//!
+//! NAVSIM's scorer, re-implemented to give the official numbers (spec: `PDMS.md`; truth: the reference
+//! outputs of the official code): EPDMS of navsim main @ 0a380a9 (v2, with the human-filter fix) and PDMS of
+//! navsim v1.1.
+//!
+//! - [`cache`]: the metric cache in its JSON interchange form (read with field-level errors, write back);
+//! - [`interp`], [`lqr`], [`simulator`]: trajectory → 41 reference states → LQR + kinematic bicycle → 41
+//!   simulated states (§3);
+//! - [`context`], [`metrics`], [`comfort`], [`savgol`]: the sub-metrics (§4);
+//! - [`score`]: [`PreparedCache`] — shared preprocessing per cache, then v1 / v2 scores of one or N
+//!   trajectories with EP normalisation, the human penalty filter and extended comfort (§1, §5);
+//! - [`bench`]: ready-made workloads for `drivestack bench score`.
+//!
+//! ```no_run
+//! use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
+//! let cache = MetricCache::read("scenario.json")?;
+//! let prepared = PreparedCache::new(&cache)?;
+//! let r = prepared.score_v2(&cache.trajectory, V2Options::default())?;
+//! println!("EPDMS {:.4} (NC {} DAC {} EP {:.3})", r.epdms, r.scores.nc, r.scores.dac, r.scores.ep);
+//! # Ok::<(), drivestack_pdm::PdmError>(())
+//! ```
+
+pub mod bench;
+pub mod cache;
+pub mod centerline;
+pub mod comfort;
+pub mod context;
+pub mod error;
+pub mod interp;
+pub mod lqr;
+pub mod metrics;
+pub mod savgol;
+pub mod score;
+pub mod simulator;
+pub mod state;
+
+pub use cache::MetricCache;
+pub use context::Version;
+pub use error::{PdmError, Result};
+pub use score::{PreparedCache, V1Result, V2Options, V2Result, V2SubScores};

@@ -1,0 +1,225 @@
+//! The world configuration: a TOML file whose every key has a documented default.
+//!
+//! ```toml
+//! log_duration_s = 60.0   # simulated seconds per log, after the warm-up
+//! warmup_s = 20.0         # seconds simulated before the first frame, so traffic is populated
+//! maps = 4                # distinct maps; log i drives on map i % maps
+//! stride = 1              # frames between consecutive scenes
+//!
+//! [traffic]
+//! vehicles = 36
+//! cyclists = 3
+//! pedestrians = 24
+//! parked_cars = 8
+//! static_objects = 10
+//!
+//! [split]
+//! val = 0.1
+//! test = 0.1
+//! ```
+
+use crate::roadnet::MapConfig;
+use serde::{Deserialize, Serialize};
+
+/// Errors of configuration parsing and validation.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("world config: {0}")]
+    Parse(#[from] toml::de::Error),
+    #[error("world config: `{key}` = {value}: {why}")]
+    Invalid { key: &'static str, value: String, why: &'static str },
+}
+
+/// Everything that shapes the generated world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Simulated seconds per log after the warm-up (default 60). A log ends earlier when the ego's route runs
+    /// out of map.
+    pub log_duration_s: f64,
+    /// Seconds simulated before the first recorded frame, so that traffic has spread over the map (default 20).
+    pub warmup_s: f64,
+    /// Number of distinct maps (default 4); log `i` drives on map `i % maps`.
+    pub maps: usize,
+    /// Frames (at 2 Hz) between the current frames of consecutive scenes (default 1, NAVSIM's densest cut).
+    pub stride: usize,
+    /// Radius around the ego within which agents are recorded in a frame, metres (default 70).
+    pub agent_radius_m: f64,
+    /// Minimum number of intersections the ego's route crosses (default 1).
+    pub route_min_intersections: usize,
+    /// Maximum number of intersections the ego's route crosses (default 3).
+    pub route_max_intersections: usize,
+    /// The road-network generator's settings.
+    pub map: MapConfig,
+    pub traffic: TrafficConfig,
+    pub split: SplitConfig,
+}
+
+/// Numbers of traffic participants per map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrafficConfig {
+    /// Moving vehicles kept on the map (default 36): spawned at map entries when fewer remain.
+    pub vehicles: usize,
+    /// Cyclists kept on the map (default 3); they ride in the rightmost lane.
+    pub cyclists: usize,
+    /// Pedestrians (default 24): some walk sidewalks, some cross at crosswalks.
+    pub pedestrians: usize,
+    /// Parked cars in carparks and curbside spots (default 8).
+    pub parked_cars: usize,
+    /// Cones, barriers, construction-zone signs and generic objects at shoulder spots (default 10).
+    pub static_objects: usize,
+    /// Spread of the vehicles' desired speed as a fraction of the speed limit: each vehicle draws a factor
+    /// in [1 - spread, 1] (default 0.25).
+    pub speed_spread: f64,
+}
+
+/// Fractions of logs in the validation and test splits; the rest is train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SplitConfig {
+    /// Default 0.1. With three logs or more, at least one log is validation.
+    pub val: f64,
+    /// Default 0.1. With three logs or more, at least one log is test.
+    pub test: f64,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self {
+            log_duration_s: 60.0,
+            warmup_s: 20.0,
+            maps: 4,
+            stride: 1,
+            agent_radius_m: 70.0,
+            route_min_intersections: 1,
+            route_max_intersections: 3,
+            map: MapConfig::default(),
+            traffic: TrafficConfig::default(),
+            split: SplitConfig::default(),
+        }
+    }
+}
+
+impl Default for TrafficConfig {
+    fn default() -> Self {
+        Self { vehicles: 36, cyclists: 3, pedestrians: 24, parked_cars: 8, static_objects: 10, speed_spread: 0.25 }
+    }
+}
+
+impl Default for SplitConfig {
+    fn default() -> Self {
+        Self { val: 0.1, test: 0.1 }
+    }
+}
+
+fn invalid(key: &'static str, value: impl ToString, why: &'static str) -> ConfigError {
+    ConfigError::Invalid { key, value: value.to_string(), why }
+}
+
+impl WorldConfig {
+    /// Parses and validates a TOML document.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let cfg: WorldConfig = toml::from_str(text)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML (what a run writes next to its outputs).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a world config always serializes")
+    }
+
+    /// Checks every value's range; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let scene_s =
+            0.5 * (drivestack_scene::scene::NUM_HISTORY_FRAMES + drivestack_scene::scene::NUM_FUTURE_FRAMES) as f64;
+        if !(self.log_duration_s.is_finite() && self.log_duration_s >= scene_s && self.log_duration_s <= 3600.0) {
+            return Err(invalid("log_duration_s", self.log_duration_s, "must lie in [6, 3600] seconds"));
+        }
+        if !(self.warmup_s.is_finite() && (0.0..=600.0).contains(&self.warmup_s)) {
+            return Err(invalid("warmup_s", self.warmup_s, "must lie in [0, 600] seconds"));
+        }
+        if self.maps == 0 || self.maps > 10_000 {
+            return Err(invalid("maps", self.maps, "must lie in [1, 10000]"));
+        }
+        if self.stride == 0 || self.stride > 1000 {
+            return Err(invalid("stride", self.stride, "must lie in [1, 1000]"));
+        }
+        if !(self.agent_radius_m.is_finite() && self.agent_radius_m > 0.0 && self.agent_radius_m <= 500.0) {
+            return Err(invalid("agent_radius_m", self.agent_radius_m, "must lie in (0, 500] metres"));
+        }
+        if self.route_min_intersections == 0 || self.route_min_intersections > 20 {
+            return Err(invalid("route_min_intersections", self.route_min_intersections, "must lie in [1, 20]"));
+        }
+        if self.route_max_intersections < self.route_min_intersections || self.route_max_intersections > 20 {
+            return Err(invalid(
+                "route_max_intersections",
+                self.route_max_intersections,
+                "must lie in [route_min_intersections, 20]",
+            ));
+        }
+        let t = &self.traffic;
+        if t.vehicles > 500 {
+            return Err(invalid("traffic.vehicles", t.vehicles, "must be at most 500"));
+        }
+        if t.cyclists > 100 {
+            return Err(invalid("traffic.cyclists", t.cyclists, "must be at most 100"));
+        }
+        if t.pedestrians > 500 {
+            return Err(invalid("traffic.pedestrians", t.pedestrians, "must be at most 500"));
+        }
+        if t.parked_cars > 500 {
+            return Err(invalid("traffic.parked_cars", t.parked_cars, "must be at most 500"));
+        }
+        if t.static_objects > 500 {
+            return Err(invalid("traffic.static_objects", t.static_objects, "must be at most 500"));
+        }
+        if !(t.speed_spread.is_finite() && (0.0..=0.6).contains(&t.speed_spread)) {
+            return Err(invalid("traffic.speed_spread", t.speed_spread, "must lie in [0, 0.6]"));
+        }
+        let s = &self.split;
+        for (key, v) in [("split.val", s.val), ("split.test", s.test)] {
+            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                return Err(invalid(key, v, "must lie in [0, 0.5]"));
+            }
+        }
+        if s.val + s.test >= 1.0 {
+            return Err(invalid("split.test", s.test, "val + test must leave logs for train"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let cfg = WorldConfig::default();
+        cfg.validate().expect("defaults are valid");
+        let back = WorldConfig::from_toml(&cfg.to_toml()).expect("parses");
+        assert_eq!(back, cfg);
+    }
+
+    #[test]
+    fn partial_files_take_defaults_and_unknown_keys_fail() {
+        let cfg = WorldConfig::from_toml("log_duration_s = 30.0\n[traffic]\nvehicles = 12\n").expect("parses");
+        assert_eq!(cfg.log_duration_s, 30.0);
+        assert_eq!(cfg.traffic.vehicles, 12);
+        assert_eq!(cfg.traffic.pedestrians, TrafficConfig::default().pedestrians);
+        assert!(WorldConfig::from_toml("log_duration = 30.0\n").is_err());
+        assert!(WorldConfig::from_toml("[traffic]\ncars = 3\n").is_err());
+    }
+
+    #[test]
+    fn validation_names_the_key() {
+        let err = WorldConfig::from_toml("stride = 0\n").expect_err("invalid");
+        assert!(err.to_string().contains("stride"), "{err}");
+        let err = WorldConfig::from_toml("[split]\nval = 0.5\ntest = 0.5\n").expect_err("invalid");
+        assert!(err.to_string().contains("split.test"), "{err}");
+        let err = WorldConfig::from_toml("route_min_intersections = 3\nroute_max_intersections = 2\n").expect_err("x");
+        assert!(err.to_string().contains("route_max_intersections"), "{err}");
+    }
+}

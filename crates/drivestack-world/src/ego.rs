@@ -1,0 +1,383 @@
+//! The ego: the [`EgoDriver`] trait the world drives through, what the driver sees ([`WorldView`]), and the
+//! first expert, [`RuleBasedExpert`]: IDM along its route, stops for red and for yellow when it can stop
+//! comfortably, yields at intersections and to pedestrians, and changes lanes when its route asks for it.
+//!
+//! The world only ever calls the trait, so another expert (the scorer's PDM-Closed) can take the wheel without
+//! touching the world.
+
+use crate::motion::{lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Idm, EGO_ID};
+use crate::simmap::{off_tracking, path_pose, project, SimMap};
+use drivestack_scene::map::TurnType;
+use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
+use std::collections::BTreeMap;
+
+/// The ego's kinematic state (rear axle, global frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EgoState {
+    pub pose: Pose2,
+    /// Speed along the heading, m/s (never negative).
+    pub speed: f64,
+    /// Longitudinal acceleration, m/s².
+    pub acceleration: f64,
+}
+
+/// What the ego's driver sees at one 10 Hz step.
+pub struct WorldView<'a> {
+    /// Seconds since the start of the simulation.
+    pub t: f64,
+    pub map: &'a SimMap,
+    pub ego: EgoState,
+    /// Every other body of the world (vehicles, cyclists, pedestrians, static objects).
+    pub bodies: &'a [Body],
+    /// The ego's route from its current block on: roadblock and roadblock-connector ids.
+    pub route: &'a [MapId],
+    /// Lane connectors that other vehicles hold (are in, or have been granted to enter).
+    pub claimed: &'a BTreeMap<MapId, Vec<u32>>,
+}
+
+impl WorldView<'_> {
+    /// Whether another vehicle holds a connector that conflicts with `connector`.
+    pub fn conflict_claimed(&self, connector: MapId) -> bool {
+        self.map.conflicts(connector).iter().any(|c| self.claimed.get(c).is_some_and(|v| !v.is_empty()))
+    }
+}
+
+/// A driver of the ego. Called once per simulation step; returns the ego's state `dt` seconds later.
+pub trait EgoDriver: Send {
+    fn step(&mut self, view: &WorldView<'_>, dt: f64) -> EgoState;
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LaneChange {
+    lat0: f64,
+    elapsed: f64,
+    duration: f64,
+}
+
+/// The first rule-based expert (see the module docs). Partial by design: it has no look-ahead planning beyond
+/// IDM and rules; PDM-Closed replaces it.
+pub struct RuleBasedExpert {
+    idm: Idm,
+    /// Pieces it drives along; the rear axle is at station `s` of `path[0]`, `lat` to the left.
+    path: Vec<MapId>,
+    s: f64,
+    lat: f64,
+    lc: Option<LaneChange>,
+    v: f64,
+    a: f64,
+    /// A connector taken off the route when a lane change for the route could not be made.
+    forced: Option<MapId>,
+    /// Fraction of the speed limit it drives at.
+    speed_factor: f64,
+    initialized: bool,
+}
+
+/// Normal deceleration limit (m/s²); harder braking only in emergencies.
+const COMFORT_DECEL: f64 = 3.0;
+const MAX_DECEL: f64 = 8.0;
+const MAX_ACCEL: f64 = 2.0;
+/// The ego's front bumper stops this far before a stop point.
+const STOP_MARGIN: f64 = 1.0;
+
+impl RuleBasedExpert {
+    /// `speed_factor` (clamped to [0.8, 1]) scales the speed limit it drives at.
+    pub fn new(speed_factor: f64) -> Self {
+        Self {
+            idm: Idm { a_max: 1.6, b: 2.0, headway: 1.4, s0: 2.5 },
+            path: Vec::new(),
+            s: 0.0,
+            lat: 0.0,
+            lc: None,
+            v: 0.0,
+            a: 0.0,
+            forced: None,
+            speed_factor: speed_factor.clamp(0.8, 1.0),
+            initialized: false,
+        }
+    }
+
+    fn init(&mut self, view: &WorldView<'_>) {
+        self.v = view.ego.speed;
+        let p = view.ego.pose.position();
+        let lanes: Vec<MapId> = view
+            .route
+            .first()
+            .and_then(|rb| view.map.map.roadblock(*rb))
+            .map(|rb| rb.lane_ids.clone())
+            .unwrap_or_default();
+        let mut best: Option<(f64, MapId, f64, f64)> = None;
+        for id in lanes {
+            let q = project(view.map.p(id), p);
+            if best.is_none_or(|b| q.lateral.abs() < b.0) {
+                best = Some((q.lateral.abs(), id, q.station, q.lateral));
+            }
+        }
+        if let Some((_, id, s, lat)) = best {
+            self.path = vec![id];
+            self.s = s;
+            self.lat = lat;
+        }
+        self.initialized = true;
+    }
+
+    /// Rebuilds the path ahead of the current piece from the route; returns the lane of the current roadblock
+    /// the route needs, when it is not the current one.
+    fn plan(&mut self, view: &WorldView<'_>) -> Option<MapId> {
+        let map = view.map;
+        let &cur = self.path.first()?;
+        let mut path = vec![cur];
+        let mut need = None;
+        let mut ahead = map.p(cur).length - self.s;
+        let mut ri = view.route.iter().position(|b| *b == map.p(cur).block);
+        let mut id = cur;
+        while ahead < 200.0 {
+            let piece = map.p(id);
+            let next = if piece.is_connector {
+                piece.next.first().copied()
+            } else if let Some(f) = self.forced.filter(|f| map.p(*f).prev.contains(&id)) {
+                Some(f)
+            } else if let Some(r) = ri {
+                let Some(&rbc) = view.route.get(r + 1) else { break };
+                let Some(conn) = map.map.roadblock_connector(rbc) else { break };
+                let own = conn.lane_connector_ids.iter().copied().find(|c| map.p(*c).prev.contains(&id));
+                match own {
+                    Some(c) => Some(c),
+                    None => {
+                        if id == cur {
+                            need = needed_lane(view.map, id, &conn.lane_connector_ids);
+                        }
+                        break;
+                    }
+                }
+            } else {
+                // Off the route: keep to the lane graph, straight where possible.
+                piece
+                    .next
+                    .iter()
+                    .copied()
+                    .find(|c| map.p(*c).turn == Some(TurnType::Straight))
+                    .or_else(|| piece.next.first().copied())
+            };
+            let Some(n) = next else { break };
+            path.push(n);
+            ahead += map.p(n).length;
+            ri = ri.and_then(|r| {
+                let b = map.p(n).block;
+                if view.route.get(r + 1) == Some(&b) {
+                    Some(r + 1)
+                } else if view.route.get(r) == Some(&b) {
+                    Some(r)
+                } else {
+                    None
+                }
+            });
+            id = n;
+        }
+        self.path = path;
+        need
+    }
+}
+
+/// The lane of `lane`'s roadblock, nearest to it, that one of `connectors` leaves from.
+fn needed_lane(map: &SimMap, lane: MapId, connectors: &[MapId]) -> Option<MapId> {
+    let l = map.map.lane(lane)?;
+    let rb = map.map.roadblock(l.roadblock_id)?;
+    rb.lane_ids
+        .iter()
+        .filter(|id| connectors.iter().any(|c| map.p(*c).prev.contains(id)))
+        .filter_map(|id| map.map.lane(*id))
+        .min_by_key(|o| (o.index as i64 - l.index as i64).abs())
+        .map(|o| o.id)
+}
+
+impl EgoDriver for RuleBasedExpert {
+    fn step(&mut self, view: &WorldView<'_>, dt: f64) -> EgoState {
+        if !self.initialized {
+            self.init(view);
+        }
+        if self.path.is_empty() {
+            return EgoState { pose: view.ego.pose, speed: 0.0, acceleration: 0.0 };
+        }
+        let map = view.map;
+        let v = self.v;
+        let origin = view.ego.pose.position();
+        let need = self.plan(view);
+
+        // Lane change towards the lane the route needs.
+        let cur = self.path[0];
+        let cur_piece = map.p(cur);
+        let to_end = cur_piece.length - (self.s + PACIFICA.front_length);
+        if let (Some(target), None) = (need, self.lc) {
+            let (ci, ti) = (map.map.lane(cur).map(|l| l.index), map.map.lane(target).map(|l| l.index));
+            let neighbor = match (ci, ti) {
+                (Some(c), Some(t)) if t < c => cur_piece.left,
+                (Some(c), Some(t)) if t > c => cur_piece.right,
+                _ => None,
+            };
+            let mut changed = false;
+            if let Some(n) = neighbor {
+                if v > 2.5 && to_end > v * 3.0 + 8.0 && self.lat.abs() < 0.3 {
+                    let np = map.p(n);
+                    let q = project(np, origin);
+                    let center = q.station + PACIFICA.rear_axle_to_center();
+                    if lane_change_gap(map, n, center, PACIFICA.length(), v, EGO_ID, origin, view.bodies).is_some() {
+                        self.path = vec![n];
+                        self.s = q.station;
+                        self.lat = q.lateral;
+                        self.lc = Some(LaneChange {
+                            lat0: q.lateral,
+                            elapsed: 0.0,
+                            duration: (to_end / v.max(1.0) - 1.0).clamp(3.0, 4.5),
+                        });
+                        changed = true;
+                        self.plan(view);
+                    }
+                }
+            }
+            if !changed && to_end < (v * 3.0).max(20.0) && self.forced.is_none() {
+                // The lane change did not happen in time: leave the route from this lane (the world reroutes).
+                let p = map.p(cur);
+                self.forced = p
+                    .next
+                    .iter()
+                    .copied()
+                    .find(|c| map.p(*c).turn == Some(TurnType::Straight))
+                    .or_else(|| p.next.first().copied());
+                self.plan(view);
+            }
+        }
+        if self.forced.is_some_and(|f| !self.path.contains(&f))
+            && self.path.first().is_some_and(|p| !map.p(*p).is_connector)
+        {
+            let f = self.forced.expect("checked");
+            if !map.p(f).prev.contains(&self.path[0]) {
+                self.forced = None;
+            }
+        }
+
+        // Longitudinal control.
+        let cur_piece = map.p(self.path[0]);
+        let v0 = cur_piece.v_max.min(15.0) * self.speed_factor;
+        let front = self.s + PACIFICA.front_length;
+        let rear = self.s - PACIFICA.rear_length;
+        // The rear axle follows the baseline; on a curve the front corners leave it on the outside by about
+        // front_length²/(2R).
+        let (ot_left, ot_right) = off_tracking(map, &self.path, PACIFICA.front_length);
+        let hw = PACIFICA.width / 2.0 + 0.45;
+        let corridor = Corridor {
+            front,
+            rear,
+            lookahead: (v * 4.0 + 25.0).clamp(30.0, 80.0),
+            lat_lo: self.lat.min(0.0) - hw - ot_right,
+            lat_hi: self.lat.max(0.0) + hw + ot_left,
+        };
+        let hit = nearest_in_corridor(map, &self.path, &corridor, EGO_ID, view.bodies.iter(), origin);
+        // Stops: the first connector ahead whose entry the front has not crossed.
+        let mut stop: Option<f64> = None;
+        let mut offset = 0.0;
+        for (k, id) in self.path.iter().enumerate() {
+            let p = map.p(*id);
+            if k > 0 && p.is_connector {
+                let d = offset - front;
+                if d > 90.0 {
+                    break;
+                }
+                if d > -0.05 {
+                    let must_stop = match map.light(*id, view.t) {
+                        Some(LightState::Red) => true,
+                        Some(LightState::Yellow) => {
+                            let comfortable = d >= v * v / (2.0 * 3.5);
+                            let ttr = map.time_to_red(*id, view.t, 10.0);
+                            comfortable || v < 0.5 || d / v > ttr - 0.5
+                        }
+                        _ => false,
+                    } || view.conflict_claimed(*id);
+                    if must_stop {
+                        stop = Some(d - STOP_MARGIN);
+                    }
+                    break;
+                }
+            }
+            offset += p.length;
+        }
+        // Slow down for curves ahead.
+        let mut a_curve = f64::INFINITY;
+        let mut off = map.p(self.path[0]).length - front;
+        for id in self.path.iter().skip(1) {
+            let p = map.p(*id);
+            if off > 80.0 {
+                break;
+            }
+            let vt = p.v_max.min(15.0) * self.speed_factor;
+            if vt < v {
+                a_curve = a_curve.min((vt * vt - v * v) / (2.0 * off.max(1.0)));
+            }
+            off += p.length;
+        }
+        let leader = match (hit, stop) {
+            (Some(h), Some(s)) if s < h.gap => Some((s.max(0.0), 0.0)),
+            (Some(h), _) => Some((h.gap, h.speed)),
+            (None, Some(s)) => Some((s.max(0.0), 0.0)),
+            (None, None) => None,
+        };
+        let a_idm = self.idm.accel(v, v0, leader).min(a_curve.max(-COMFORT_DECEL));
+        if std::env::var("DS_DEBUG_EGO").is_ok() && (view.t * 10.0).round() as i64 % 10 == 0 {
+            let hk =
+                hit.and_then(|h| view.bodies.iter().find(|b| b.id == h.id).map(|b| (b.kind, h.gap, h.speed, b.lane)));
+            eprintln!(
+                "t={:.1} v={v:.2} path={:?} s={:.1} stop={stop:?} hit={hk:?} v0={v0:.1} need={need:?} lc={}",
+                view.t,
+                &self.path[..self.path.len().min(3)],
+                self.s,
+                self.lc.is_some()
+            );
+        }
+        let mut a = if a_idm < -COMFORT_DECEL { a_idm.max(-MAX_DECEL) } else { a_idm.min(MAX_ACCEL) };
+        if a > self.a {
+            a = a.min(self.a + 4.0 * dt);
+        } else if a_idm > -2.0 {
+            a = a.max(self.a - 5.0 * dt);
+        }
+        let mut v_new = (v + a * dt).max(0.0);
+        let mut ds = if v + a * dt >= 0.0 { (v + v_new) / 2.0 * dt } else { v * v / (2.0 * -a) };
+        // Hard guard: never past a stop point or into the nearest obstacle.
+        let limit = [hit.map(|h| h.gap - 0.5), stop].into_iter().flatten().fold(f64::INFINITY, f64::min);
+        if ds > limit.max(0.0) {
+            ds = limit.max(0.0);
+            v_new = v_new.min(ds / dt);
+        }
+        let a_out = (v_new - v) / dt;
+        self.v = v_new;
+        self.a = a_out;
+        self.s += ds;
+        while self.path.len() > 1 && self.s > map.p(self.path[0]).length {
+            self.s -= map.p(self.path[0]).length;
+            let done = self.path.remove(0);
+            if self.forced == Some(done) {
+                self.forced = None;
+            }
+        }
+        // Lateral motion.
+        let lat_rate;
+        match &mut self.lc {
+            Some(lc) => {
+                lc.elapsed += dt;
+                let x = lc.elapsed / lc.duration;
+                self.lat = lc.lat0 * (1.0 - smoothstep(x));
+                lat_rate = -lc.lat0 * smoothstep_rate(x) / lc.duration;
+                if x >= 1.0 {
+                    self.lc = None;
+                    self.lat = 0.0;
+                }
+            }
+            None => {
+                let target = self.lat * (1.0 - (dt / 1.5).min(1.0));
+                lat_rate = (target - self.lat) / dt;
+                self.lat = target;
+            }
+        }
+        let mut pose = path_pose(map, &self.path, self.s, self.lat);
+        pose.heading = drivestack_scene::geom::normalize_angle(pose.heading + (lat_rate / v_new.max(2.0)).atan());
+        EgoState { pose, speed: v_new, acceleration: a_out }
+    }
+}

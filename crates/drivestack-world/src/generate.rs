@@ -1,0 +1,364 @@
+//! Logs and worlds: maps from the road-network generator, a warmed-up traffic simulation with the expert ego,
+//! 2 Hz frames, NAVSIM-style scenes and the train/val/test split.
+
+use crate::config::{ConfigError, WorldConfig};
+use crate::ego::{EgoState, RuleBasedExpert};
+use crate::roadnet::{self, GeneratedMap, MapConfigError};
+use crate::scenes::{cut_scenes, record_frame, FrameInfo};
+use crate::sim::{Sim, Violations, DT};
+use crate::simmap::{path_pose, MapInput, SignalTiming, SimMap};
+use drivestack_scene::{LightState, MapId, MapLayers, Scene, PACIFICA};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Why a world could not be generated.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("map config: {0}")]
+    Map(#[from] MapConfigError),
+    #[error("log {log}: no free place for the ego on map {map}")]
+    NoEgoStart { log: usize, map: String },
+}
+
+/// One simulated log: its scenes and the safety counters of its 10 Hz simulation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GeneratedLog {
+    pub log_name: String,
+    pub map_name: String,
+    /// Index into [`World::maps`].
+    pub map_index: usize,
+    /// Number of 2 Hz frames recorded.
+    pub frames: usize,
+    pub scenes: Vec<Scene>,
+    pub violations: Violations,
+}
+
+/// Log names per split.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Splits {
+    pub train: Vec<String>,
+    pub val: Vec<String>,
+    pub test: Vec<String>,
+}
+
+/// A generated world: its maps (stored once), its logs in log-index order and the split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct World {
+    pub maps: Vec<MapLayers>,
+    pub logs: Vec<GeneratedLog>,
+    pub splits: Splits,
+}
+
+impl World {
+    /// Every scene of every log, in log order.
+    pub fn scenes(&self) -> impl Iterator<Item = &Scene> {
+        self.logs.iter().flat_map(|l| l.scenes.iter())
+    }
+    /// The sum of the logs' counters.
+    pub fn violations(&self) -> Violations {
+        let mut v = Violations::default();
+        for l in &self.logs {
+            v.add(&l.violations);
+        }
+        v
+    }
+}
+
+/// A 64-bit mix of a seed and two indices (splitmix64 finaliser over a running combination).
+pub(crate) fn mix(seed: u64, a: u64, b: u64) -> u64 {
+    let mut x = seed ^ 0x9E37_79B9_7F4A_7C15;
+    for v in [a, b] {
+        x = x.wrapping_add(v.wrapping_mul(0xBF58_476D_1CE4_E5B9)).wrapping_add(0x94D0_49BB_1331_11EB);
+        x ^= x >> 30;
+        x = x.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x ^= x >> 27;
+        x = x.wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^= x >> 31;
+    }
+    x
+}
+
+const SALT_MAP: u64 = 0x4D41_5000;
+const SALT_LOG: u64 = 0x4C4F_4700;
+const SALT_EGO: u64 = 0x4547_4F00;
+
+/// The name of map `index` of a world.
+pub fn map_name(seed: u64, index: usize) -> String {
+    format!("synth-{seed:016x}-map{index:03}")
+}
+
+/// The name of log `index` of a world.
+pub fn log_name(seed: u64, index: usize) -> String {
+    format!("synth-{seed:016x}-log{index:05}")
+}
+
+/// Generates map `index` of a world.
+pub fn generate_map(cfg: &WorldConfig, seed: u64, index: usize) -> Result<GeneratedMap, WorldError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, SALT_MAP, index as u64));
+    Ok(roadnet::generate_map(&cfg.map, &map_name(seed, index), &mut rng)?)
+}
+
+/// The generator's signal plans behind the simulation's [`SignalTiming`].
+struct Signals {
+    plans: Vec<roadnet::SignalPlan>,
+    by_connector: BTreeMap<MapId, usize>,
+    by_crosswalk: BTreeMap<MapId, Vec<usize>>,
+}
+
+impl SignalTiming for Signals {
+    fn light(&self, connector: MapId, t: f64) -> Option<LightState> {
+        self.by_connector.get(&connector).and_then(|&i| self.plans[i].state(connector, t))
+    }
+    fn is_signalized(&self, connector: MapId) -> bool {
+        self.by_connector.contains_key(&connector)
+    }
+    fn walk_allowed(&self, crosswalk: MapId, t: f64) -> bool {
+        self.by_crosswalk.get(&crosswalk).is_some_and(|v| v.iter().any(|&i| self.plans[i].walk_allowed(crosswalk, t)))
+    }
+}
+
+/// The simulation's view of a generated map.
+pub fn sim_map(gm: &GeneratedMap) -> SimMap {
+    let mut by_connector = BTreeMap::new();
+    let mut by_crosswalk: BTreeMap<MapId, Vec<usize>> = BTreeMap::new();
+    for (i, p) in gm.signals.iter().enumerate() {
+        for ph in &p.phases {
+            for c in &ph.green_connectors {
+                by_connector.insert(*c, i);
+            }
+            for w in &ph.walk_crosswalks {
+                let v = by_crosswalk.entry(*w).or_default();
+                if !v.contains(&i) {
+                    v.push(i);
+                }
+            }
+        }
+    }
+    SimMap::new(MapInput {
+        layers: gm.layers.clone(),
+        signals: Box::new(Signals { plans: gm.signals.clone(), by_connector, by_crosswalk }),
+        crosswalk_paths: gm.crossings.iter().map(|c| (c.crosswalk_id, c.path.clone())).collect(),
+        sidewalks: gm.sidewalk_paths.clone(),
+        parking_spots: gm.parking_spots.clone(),
+        shoulder_spots: gm.shoulder_spots.clone(),
+        conflicts: gm.conflicts.iter().map(|c| (c.a, c.b)).collect(),
+    })
+}
+
+/// Generates one log (and the map it drives on).
+pub fn generate_log(cfg: &WorldConfig, seed: u64, log_index: usize) -> Result<GeneratedLog, WorldError> {
+    cfg.validate()?;
+    let map_index = log_index % cfg.maps;
+    let gm = generate_map(cfg, seed, map_index)?;
+    let map = sim_map(&gm);
+    simulate_log(cfg, seed, log_index, map_index, &map)
+}
+
+/// Generates `logs` logs on `min(maps, logs)` maps, in parallel over logs; the output does not depend on the
+/// number of threads. `progress` is called with the number of logs finished so far.
+pub fn generate_world(
+    cfg: &WorldConfig,
+    seed: u64,
+    logs: usize,
+    progress: impl Fn(usize) + Sync,
+) -> Result<World, WorldError> {
+    cfg.validate()?;
+    let n_maps = cfg.maps.min(logs.max(1));
+    let generated: Vec<GeneratedMap> =
+        (0..n_maps).into_par_iter().map(|i| generate_map(cfg, seed, i)).collect::<Result<_, _>>()?;
+    let sims: Vec<SimMap> = generated.par_iter().map(sim_map).collect();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let out: Vec<GeneratedLog> = (0..logs)
+        .into_par_iter()
+        .map(|i| {
+            let r = simulate_log(cfg, seed, i, i % n_maps, &sims[i % n_maps]);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            progress(n);
+            r
+        })
+        .collect::<Result<_, _>>()?;
+    let splits = split_logs(cfg, seed, &out);
+    Ok(World { maps: generated.into_iter().map(|g| g.layers).collect(), logs: out, splits })
+}
+
+/// Assigns logs to train / val / test: a seeded shuffle, then the test and val shares (at least one log each
+/// when there are three logs or more), the rest train. Names keep log order within each split.
+pub fn split_logs(cfg: &WorldConfig, seed: u64, logs: &[GeneratedLog]) -> Splits {
+    let n = logs.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 0x5350_4C54, n as u64));
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        order.swap(i, j);
+    }
+    let mut n_test = (cfg.split.test * n as f64).round() as usize;
+    let mut n_val = (cfg.split.val * n as f64).round() as usize;
+    if n >= 3 {
+        n_test = n_test.max(1);
+        n_val = n_val.max(1);
+    }
+    while n_test + n_val >= n && n_test + n_val > 0 {
+        if n_val >= n_test && n_val > 0 {
+            n_val -= 1;
+        } else {
+            n_test -= 1;
+        }
+    }
+    let mut which = vec![0u8; n];
+    for (k, &i) in order.iter().enumerate() {
+        which[i] = if k < n_test {
+            2
+        } else if k < n_test + n_val {
+            1
+        } else {
+            0
+        };
+    }
+    let mut s = Splits::default();
+    for (i, l) in logs.iter().enumerate() {
+        match which[i] {
+            2 => s.test.push(l.log_name.clone()),
+            1 => s.val.push(l.log_name.clone()),
+            _ => s.train.push(l.log_name.clone()),
+        }
+    }
+    s
+}
+
+/// A route for the ego from roadblock `start`: through `intersections` roadblock connectors chosen at random.
+fn draw_route(map: &SimMap, start: MapId, intersections: usize, rng: &mut ChaCha8Rng) -> Vec<MapId> {
+    let mut route = vec![start];
+    let mut rb = start;
+    for _ in 0..intersections {
+        let Some(block) = map.map.roadblock(rb) else { break };
+        if block.outgoing.is_empty() {
+            break;
+        }
+        let rbc = block.outgoing[rng.random_range(0..block.outgoing.len())];
+        let Some(c) = map.map.roadblock_connector(rbc) else { break };
+        route.push(rbc);
+        route.push(c.to_roadblock);
+        rb = c.to_roadblock;
+    }
+    route
+}
+
+/// Places the ego at a free spot on a lane that leads to an intersection, with a route; false when no spot is
+/// free now.
+fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng) -> bool {
+    let map = sim.map;
+    let lanes: Vec<MapId> = map
+        .pieces()
+        .iter()
+        .filter(|p| !p.is_connector && p.length >= 60.0 && !p.next.is_empty())
+        .map(|p| p.id)
+        .collect();
+    if lanes.is_empty() {
+        return false;
+    }
+    let bodies = sim.bodies();
+    for _ in 0..60 {
+        let lane = lanes[rng.random_range(0..lanes.len())];
+        let piece = map.p(lane);
+        let (lo, hi) = ((piece.length - 220.0).max(3.0), piece.length - 70.0);
+        if hi <= lo {
+            continue;
+        }
+        let s = rng.random_range(lo..hi);
+        let pose = path_pose(map, &[lane], s, 0.0);
+        let center = pose.advance(PACIFICA.rear_axle_to_center()).position();
+        let free = bodies.iter().all(|b| {
+            let d = b.center.distance(center);
+            if b.pedestrian {
+                d > 6.0
+            } else {
+                d > 28.0 + b.radius()
+            }
+        });
+        if !free {
+            continue;
+        }
+        let n = rng.random_range(cfg.route_min_intersections..=cfg.route_max_intersections);
+        let route = draw_route(map, piece.block, n, rng);
+        if route.len() < 3 {
+            continue;
+        }
+        let speed = (piece.v_max * 0.6).min(7.0);
+        let driver = RuleBasedExpert::new(rng.random_range(0.85..=1.0));
+        sim.place_ego(Box::new(driver), EgoState { pose, speed, acceleration: 0.0 }, route);
+        return true;
+    }
+    false
+}
+
+/// Simulates one log on a prepared map.
+pub fn simulate_log(
+    cfg: &WorldConfig,
+    seed: u64,
+    log_index: usize,
+    map_index: usize,
+    map: &SimMap,
+) -> Result<GeneratedLog, WorldError> {
+    let sim_rng = ChaCha8Rng::seed_from_u64(mix(seed, SALT_LOG, log_index as u64));
+    let mut ego_rng = ChaCha8Rng::seed_from_u64(mix(seed, SALT_EGO, log_index as u64));
+    let mut sim = Sim::new(map, sim_rng);
+    sim.target_vehicles = cfg.traffic.vehicles;
+    sim.target_cyclists = cfg.traffic.cyclists;
+    sim.speed_spread = cfg.traffic.speed_spread;
+    // Logs on one map start at different points of the signal cycles.
+    sim.t = ego_rng.random_range(0.0..120.0);
+    sim.populate();
+    sim.place_pedestrians(cfg.traffic.pedestrians);
+    sim.place_statics(cfg.traffic.parked_cars, cfg.traffic.static_objects);
+    let warmup_steps = (cfg.warmup_s / DT).round() as usize;
+    for _ in 0..warmup_steps {
+        sim.step();
+    }
+    let mut placed = false;
+    for _ in 0..60 {
+        if place_ego(&mut sim, cfg, &mut ego_rng) {
+            placed = true;
+            break;
+        }
+        for _ in 0..5 {
+            sim.step();
+        }
+    }
+    if !placed {
+        return Err(WorldError::NoEgoStart { log: log_index, map: map_name(seed, map_index) });
+    }
+    let lname = log_name(seed, log_index);
+    let mname = map_name(seed, map_index);
+    let steps = (cfg.log_duration_s / DT).round() as usize;
+    let mut frames = Vec::new();
+    let mut infos: Vec<FrameInfo> = Vec::new();
+    for step in 0..=steps {
+        if step % 5 == 0 {
+            let (f, info) = record_frame(&sim, seed, log_index, frames.len(), cfg.agent_radius_m);
+            frames.push(f);
+            infos.push(info);
+        }
+        if step == steps {
+            break;
+        }
+        let speed = sim.ego.as_ref().map_or(0.0, |e| e.state.speed);
+        if sim.ego_route_left() < speed * DT * 5.0 + 1.0 {
+            break;
+        }
+        sim.step();
+    }
+    let scenes = cut_scenes(&frames, &infos, &lname, &mname, cfg.stride, map);
+    Ok(GeneratedLog {
+        log_name: lname,
+        map_name: mname,
+        map_index,
+        frames: frames.len(),
+        scenes,
+        violations: sim.violations,
+    })
+}

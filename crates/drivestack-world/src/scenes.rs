@@ -1,0 +1,269 @@
+//! 2 Hz frames and NAVSIM-style scenes: tokens, agents near the ego, lights, route roadblocks, the driving
+//! command (OpenScene's rule on the route centreline) and situation tags.
+
+use crate::generate::mix;
+use crate::motion::EGO_ID;
+use crate::sim::Sim;
+use crate::simmap::{project, SimMap};
+use drivestack_scene::geom::normalize_angle;
+use drivestack_scene::map::DrivableKind;
+use drivestack_scene::scene::{NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES};
+use drivestack_scene::{
+    navsim_rig, Agent, AgentKind, DrivingCommand, EgoStatus, Frame, LightState, MapId, Point2, Polyline, Pose2, Scene,
+    Situation, TrafficLightStatus, PACIFICA,
+};
+use std::collections::BTreeSet;
+
+/// Microseconds of the first frame of log 0; logs are an hour apart.
+const BASE_TIMESTAMP_US: i64 = 1_700_000_000_000_000;
+const SALT_FRAME: u64 = 0x4652_4D00;
+const SALT_TRACK: u64 = 0x5452_4B00;
+/// Distance ahead on the route centreline that decides the driving command (OpenScene).
+const COMMAND_LOOKAHEAD: f64 = 20.0;
+/// Lateral offset of that point beyond which the command is left / right.
+const COMMAND_LATERAL: f64 = 2.0;
+
+/// A 16-hex-character token from a seed and two numbers.
+pub(crate) fn token(seed: u64, a: u64, b: u64) -> String {
+    format!("{:016x}", mix(seed, a, b))
+}
+
+/// What a frame says about the situation (computed from the simulation when the frame is recorded).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FrameInfo {
+    pub following: bool,
+    pub in_intersection: bool,
+    pub red_ahead: bool,
+    pub pedestrian_crossing: bool,
+    /// Lane (and its roadblock) under the ego's rear axle.
+    pub lane: Option<(MapId, MapId)>,
+    pub stopped: bool,
+}
+
+/// The route centreline: baselines of the route's lanes and connectors from the ego's lane on, with the start
+/// stations of its connectors.
+pub(crate) fn route_centerline(map: &SimMap, route: &[MapId], p: Point2) -> Option<(Polyline, Vec<(MapId, f64)>)> {
+    let first = *route.first()?;
+    let candidates: Vec<MapId> = if let Some(rb) = map.map.roadblock(first) {
+        rb.lane_ids.clone()
+    } else {
+        map.map.roadblock_connector(first)?.lane_connector_ids.clone()
+    };
+    let cur = candidates
+        .iter()
+        .copied()
+        .min_by(|a, b| project(map.p(*a), p).lateral.abs().total_cmp(&project(map.p(*b), p).lateral.abs()))?;
+    let mut pieces = vec![cur];
+    for b in &route[1..] {
+        let last = *pieces.last().expect("non-empty");
+        let lp = map.p(last);
+        if lp.is_connector {
+            match lp.next.first() {
+                Some(n) if map.p(*n).block == *b => pieces.push(*n),
+                _ => break,
+            }
+        } else if let Some(rbc) = map.map.roadblock_connector(*b) {
+            let own = rbc.lane_connector_ids.iter().copied().find(|c| map.p(*c).prev.contains(&last));
+            let lane_index = map.map.lane(last).map_or(0, |l| l.index as i64);
+            let any = rbc.lane_connector_ids.iter().copied().min_by_key(|c| {
+                map.p(*c)
+                    .prev
+                    .first()
+                    .and_then(|l| map.map.lane(*l))
+                    .map_or(i64::MAX, |l| (l.index as i64 - lane_index).abs())
+            });
+            match own.or(any) {
+                Some(c) => pieces.push(c),
+                None => break,
+            }
+        } else {
+            break;
+        }
+    }
+    let mut line = map.p(pieces[0]).baseline.clone();
+    let mut starts = Vec::new();
+    for id in &pieces[1..] {
+        let p = map.p(*id);
+        if p.is_connector {
+            starts
+                .push((*id, line.length() + p.baseline.first().map_or(0.0, |q| q.distance(line.last().unwrap_or(q)))));
+        }
+        line = line.concat(&p.baseline);
+    }
+    Some((line, starts))
+}
+
+/// NAVSIM's driving command: the route centreline's point 20 m ahead of the ego's projection, in the ego frame.
+pub(crate) fn driving_command(line: Option<&Polyline>, pose: Pose2) -> DrivingCommand {
+    let Some(line) = line else { return DrivingCommand::Unknown };
+    if line.len() < 2 {
+        return DrivingCommand::Unknown;
+    }
+    let s = line.project(pose.position()).station;
+    if s + COMMAND_LOOKAHEAD > line.length() {
+        return DrivingCommand::Unknown;
+    }
+    let local = pose.inverse_transform_point(line.interpolate(s + COMMAND_LOOKAHEAD).position());
+    if local.y > COMMAND_LATERAL {
+        DrivingCommand::Left
+    } else if local.y < -COMMAND_LATERAL {
+        DrivingCommand::Right
+    } else {
+        DrivingCommand::Straight
+    }
+}
+
+/// Records the current state as frame `index` of a log.
+pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, radius: f64) -> (Frame, FrameInfo) {
+    let map = sim.map;
+    let ego = sim.ego.as_ref().expect("frames are recorded once the ego is placed");
+    let pose = ego.state.pose;
+    let v = ego.state.speed;
+    let route: Vec<MapId> = ego.route[ego.idx.min(ego.route.len())..].to_vec();
+    let centre = route_centerline(map, &route, pose.position());
+    let command = driving_command(centre.as_ref().map(|c| &c.0), pose);
+    let ego_status = EgoStatus {
+        pose,
+        velocity: Point2::new(v, 0.0),
+        acceleration: Point2::new(ego.state.acceleration, v * ego.yaw_rate),
+        driving_command: command,
+    };
+    let here = pose.position();
+    let mut agents: Vec<Agent> = sim
+        .bodies()
+        .into_iter()
+        .filter(|b| b.id != EGO_ID && b.center.distance(here) <= radius)
+        .map(|b| Agent {
+            track_token: token(seed, SALT_TRACK ^ log as u64, b.id as u64),
+            kind: b.kind,
+            pose: Pose2::new(b.center.x, b.center.y, b.heading),
+            length: b.length,
+            width: b.width,
+            height: b.height,
+            velocity: b.velocity,
+        })
+        .collect();
+    agents.sort_by(|a, b| a.track_token.cmp(&b.track_token));
+    let traffic_lights: Vec<TrafficLightStatus> = map
+        .signalized()
+        .iter()
+        .filter_map(|c| map.light(*c, sim.t).map(|state| TrafficLightStatus { lane_connector_id: *c, state }))
+        .collect();
+
+    // Situations.
+    let mut info = FrameInfo { stopped: v < 0.2, ..FrameInfo::default() };
+    let center = PACIFICA.footprint(pose).center.position();
+    info.in_intersection = map.map.intersection_at(center).is_some();
+    if let Some((line, starts)) = &centre {
+        let s0 = line.project(here).station;
+        let front = s0 + PACIFICA.front_length;
+        info.following = agents.iter().any(|a| {
+            if a.kind != AgentKind::Vehicle {
+                return false;
+            }
+            let q = line.project(a.pose.position());
+            let ahead = q.station - front;
+            ahead > -1.0
+                && ahead < 40.0 + a.length / 2.0
+                && q.lateral.abs() < 1.75
+                && normalize_angle(a.pose.heading - q.heading).abs() < 0.8
+        });
+        if let Some((c, st)) = starts.iter().find(|(_, st)| *st - front > -0.5) {
+            info.red_ahead = *st - front < 40.0 && map.light(*c, sim.t) == Some(LightState::Red);
+        }
+    }
+    info.pedestrian_crossing = agents.iter().any(|a| {
+        a.kind == AgentKind::Pedestrian
+            && a.pose.position().distance(here) < 40.0
+            && map.crosswalks.iter().any(|cw| cw.polygon.contains(a.pose.position()))
+    });
+    info.lane = map
+        .map
+        .drivable_index()
+        .containing(here)
+        .find(|o| o.key.0 == DrivableKind::Roadblock)
+        .and_then(|o| map.map.roadblock(o.key.1))
+        .and_then(|rb| {
+            rb.lane_ids
+                .iter()
+                .copied()
+                .min_by(|a, b| {
+                    project(map.p(*a), here).lateral.abs().total_cmp(&project(map.p(*b), here).lateral.abs())
+                })
+                .map(|l| (l, rb.id))
+        });
+    let frame = Frame {
+        token: token(seed, SALT_FRAME ^ log as u64, index as u64),
+        timestamp_us: BASE_TIMESTAMP_US + log as i64 * 3_600_000_000 + index as i64 * 500_000,
+        ego: ego_status,
+        agents,
+        traffic_lights,
+        roadblock_ids: route,
+        images: Default::default(),
+    };
+    (frame, info)
+}
+
+/// The situations of the scene whose current frame is `cur`.
+fn situations(infos: &[FrameInfo], cur: usize) -> Vec<Situation> {
+    let lo = cur + 1 - NUM_HISTORY_FRAMES;
+    let hi = cur + NUM_FUTURE_FRAMES;
+    let now = &infos[cur];
+    let mut out = BTreeSet::new();
+    if now.following {
+        out.insert(Situation::Following);
+    }
+    if infos[cur..=hi].iter().any(|i| i.in_intersection) {
+        out.insert(Situation::Intersection);
+    }
+    if now.red_ahead {
+        out.insert(Situation::RedLight);
+    }
+    if now.pedestrian_crossing {
+        out.insert(Situation::PedestrianCrossing);
+    }
+    let lane_change = (lo..hi).any(|k| match (infos[k].lane, infos[k + 1].lane) {
+        (Some((a, ra)), Some((b, rb))) => ra == rb && a != b,
+        _ => false,
+    });
+    if lane_change {
+        out.insert(Situation::LaneChange);
+    }
+    if now.stopped {
+        out.insert(Situation::Stopped);
+    }
+    out.into_iter().collect()
+}
+
+/// Sliding windows of 4 history and 8 future frames, every `stride` frames.
+pub(crate) fn cut_scenes(
+    frames: &[Frame],
+    infos: &[FrameInfo],
+    log_name: &str,
+    map_name: &str,
+    stride: usize,
+    _map: &SimMap,
+) -> Vec<Scene> {
+    let need = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES;
+    if frames.len() < need {
+        return Vec::new();
+    }
+    let cameras = navsim_rig();
+    let mut out = Vec::new();
+    let mut cur = NUM_HISTORY_FRAMES - 1;
+    while cur + NUM_FUTURE_FRAMES < frames.len() {
+        let window = frames[cur + 1 - NUM_HISTORY_FRAMES..=cur + NUM_FUTURE_FRAMES].to_vec();
+        out.push(Scene {
+            token: frames[cur].token.clone(),
+            log_name: log_name.to_string(),
+            map_name: map_name.to_string(),
+            num_history_frames: NUM_HISTORY_FRAMES,
+            num_future_frames: NUM_FUTURE_FRAMES,
+            frames: window,
+            cameras: cameras.clone(),
+            situations: situations(infos, cur),
+        });
+        cur += stride.max(1);
+    }
+    out
+}

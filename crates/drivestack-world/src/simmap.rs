@@ -1,0 +1,417 @@
+//! The map as the simulation sees it: the lane graph as drivable pieces (lanes and lane connectors) with
+//! successors, neighbours, speed limits and bounding boxes; conflicts between lane connectors; signal plans;
+//! crosswalks with their walking paths; sidewalks and the spots where parked cars and static objects stand.
+
+use drivestack_scene::geom::normalize_angle;
+use drivestack_scene::map::{LaneLike, TurnType};
+use drivestack_scene::{LightState, Map, MapId, MapLayers, Point2, Polygon, Polyline, Pose2};
+use std::collections::BTreeMap;
+
+/// Traffic-signal timing of a map: what a connector's light shows and whether pedestrians may walk.
+pub trait SignalTiming: Send + Sync {
+    /// The light of a lane connector at time `t` (seconds since the start of the simulation); `None` for a
+    /// connector without a light.
+    fn light(&self, connector: MapId, t: f64) -> Option<LightState>;
+    /// Whether a lane connector has a light at all.
+    fn is_signalized(&self, connector: MapId) -> bool;
+    /// Whether pedestrians may start crossing a crosswalk at time `t`.
+    fn walk_allowed(&self, crosswalk: MapId, t: f64) -> bool;
+}
+
+/// Everything the simulation needs from a map generator.
+pub struct MapInput {
+    pub layers: MapLayers,
+    pub signals: Box<dyn SignalTiming>,
+    /// Walking path across each crosswalk (crosswalk id, path from one curb to the other).
+    pub crosswalk_paths: Vec<(MapId, Polyline)>,
+    /// Walking paths along the sidewalks.
+    pub sidewalks: Vec<Polyline>,
+    /// Box-centre poses where parked cars may stand (off every vehicle path).
+    pub parking_spots: Vec<Pose2>,
+    /// Box-centre poses for cones, barriers and other static objects (off every vehicle path).
+    pub shoulder_spots: Vec<Pose2>,
+    /// Connector pairs the generator knows to conflict (added to those found from the geometry).
+    pub conflicts: Vec<(MapId, MapId)>,
+}
+
+/// A lane or lane connector, prepared for driving along it.
+#[derive(Debug, Clone)]
+pub struct Piece {
+    pub id: MapId,
+    /// Lane connector (else lane).
+    pub is_connector: bool,
+    pub baseline: Polyline,
+    pub length: f64,
+    /// Pieces that continue this one.
+    pub next: Vec<MapId>,
+    /// Pieces that lead into this one.
+    pub prev: Vec<MapId>,
+    /// Same-direction neighbour lanes (lanes only).
+    pub left: Option<MapId>,
+    pub right: Option<MapId>,
+    /// Roadblock or roadblock connector.
+    pub block: MapId,
+    /// The turn of a connector.
+    pub turn: Option<TurnType>,
+    /// Speed limit, lowered where the curvature asks for it (lateral acceleration ≤ 2 m/s²).
+    pub v_max: f64,
+    /// Smallest radius of curvature of the baseline (infinite when straight).
+    pub min_radius: f64,
+    /// +1 when the piece turns left overall, −1 right, 0 (nearly) straight.
+    pub curve_sign: f64,
+    /// Bounding box of the baseline.
+    pub lo: Point2,
+    pub hi: Point2,
+    /// Crosswalks the baseline passes: (index into [`SimMap::crosswalks`], station in, station out).
+    pub crosswalks: Vec<(usize, f64, f64)>,
+}
+
+/// A crosswalk with its walking path.
+#[derive(Debug, Clone)]
+pub struct Crosswalk {
+    pub id: MapId,
+    pub polygon: Polygon,
+    pub path: Polyline,
+}
+
+/// The simulation's map.
+pub struct SimMap {
+    pub map: Map,
+    pieces: Vec<Piece>,
+    index: BTreeMap<MapId, usize>,
+    conflicts: BTreeMap<MapId, Vec<MapId>>,
+    signals: Box<dyn SignalTiming>,
+    signalized: Vec<MapId>,
+    pub crosswalks: Vec<Crosswalk>,
+    pub sidewalks: Vec<Polyline>,
+    pub parking_spots: Vec<Pose2>,
+    pub shoulder_spots: Vec<Pose2>,
+    /// Lanes without incoming connectors: where traffic enters the map.
+    pub entries: Vec<MapId>,
+}
+
+/// Largest lateral acceleration the speed limit allows in curves, m/s².
+const LATERAL_ACCEL: f64 = 2.0;
+/// Connectors whose baselines come closer than this conflict (a vehicle's width plus a margin).
+const CONFLICT_DISTANCE: f64 = 3.2;
+
+impl SimMap {
+    pub fn new(input: MapInput) -> Self {
+        let map = Map::new(input.layers);
+        let mut pieces = Vec::new();
+        let crosswalks: Vec<Crosswalk> = input
+            .crosswalk_paths
+            .into_iter()
+            .filter_map(|(id, path)| {
+                map.layers.crosswalks.iter().find(|c| c.id == id).map(|c| Crosswalk {
+                    id,
+                    polygon: c.polygon.clone(),
+                    path,
+                })
+            })
+            .collect();
+        for lane in &map.layers.lanes {
+            pieces.push(piece(&map, LaneLike::Lane(lane), &crosswalks));
+        }
+        for c in &map.layers.lane_connectors {
+            pieces.push(piece(&map, LaneLike::Connector(c), &crosswalks));
+        }
+        let index: BTreeMap<MapId, usize> = pieces.iter().enumerate().map(|(i, p)| (p.id, i)).collect();
+        // Predecessors.
+        let mut prev: BTreeMap<MapId, Vec<MapId>> = BTreeMap::new();
+        for p in &pieces {
+            for n in &p.next {
+                prev.entry(*n).or_default().push(p.id);
+            }
+        }
+        for p in &mut pieces {
+            p.prev = prev.remove(&p.id).unwrap_or_default();
+        }
+        let mut conflicts = connector_conflicts(&map);
+        for (a, b) in input.conflicts {
+            if a != b && map.connector(a).is_some() && map.connector(b).is_some() {
+                conflicts.entry(a).or_default().push(b);
+                conflicts.entry(b).or_default().push(a);
+            }
+        }
+        for v in conflicts.values_mut() {
+            v.sort_unstable();
+            v.dedup();
+        }
+        let mut signalized: Vec<MapId> =
+            map.layers.lane_connectors.iter().filter(|c| input.signals.is_signalized(c.id)).map(|c| c.id).collect();
+        signalized.sort_unstable();
+        let entries = map.layers.lanes.iter().filter(|l| l.incoming_connectors.is_empty()).map(|l| l.id).collect();
+        Self {
+            map,
+            pieces,
+            index,
+            conflicts,
+            signals: input.signals,
+            signalized,
+            crosswalks,
+            sidewalks: input.sidewalks,
+            parking_spots: input.parking_spots,
+            shoulder_spots: input.shoulder_spots,
+            entries,
+        }
+    }
+
+    pub fn piece(&self, id: MapId) -> Option<&Piece> {
+        self.index.get(&id).map(|&i| &self.pieces[i])
+    }
+    /// The piece of an id the simulation handed out itself.
+    pub(crate) fn p(&self, id: MapId) -> &Piece {
+        self.piece(id).expect("piece ids come from the map")
+    }
+    pub fn pieces(&self) -> &[Piece] {
+        &self.pieces
+    }
+    /// Lane connectors whose paths cross, merge or diverge with this one's.
+    pub fn conflicts(&self, connector: MapId) -> &[MapId] {
+        self.conflicts.get(&connector).map(|v| v.as_slice()).unwrap_or(&[])
+    }
+    /// The light of a connector at time `t` (None: no light).
+    pub fn light(&self, connector: MapId, t: f64) -> Option<LightState> {
+        self.signals.light(connector, t)
+    }
+    /// Whether pedestrians may start crossing at time `t`.
+    pub fn walk_allowed(&self, crosswalk: MapId, t: f64) -> bool {
+        self.signals.walk_allowed(crosswalk, t)
+    }
+    /// Seconds from `t` until the connector's light turns red (looking `horizon` seconds ahead; `horizon` when
+    /// it stays non-red, 0 when red now).
+    pub fn time_to_red(&self, connector: MapId, t: f64, horizon: f64) -> f64 {
+        let mut dt = 0.0;
+        while dt < horizon {
+            if self.light(connector, t + dt) == Some(LightState::Red) {
+                return dt;
+            }
+            dt += 0.1;
+        }
+        horizon
+    }
+    /// Signalized connectors, sorted by id.
+    pub fn signalized(&self) -> &[MapId] {
+        &self.signalized
+    }
+}
+
+fn piece(map: &Map, ll: LaneLike<'_>, crosswalks: &[Crosswalk]) -> Piece {
+    let baseline = ll.baseline().clone();
+    let length = baseline.length();
+    let (mut lo, mut hi) =
+        (Point2::new(f64::INFINITY, f64::INFINITY), Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY));
+    for p in baseline.points() {
+        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    let limit = ll.speed_limit_mps().unwrap_or(11.0).clamp(2.0, 40.0);
+    let radius = min_radius(&baseline);
+    let turn_angle = normalize_angle(baseline.heading_at(length) - baseline.heading_at(0.0));
+    let curve_sign = if turn_angle.abs() > 0.3 { turn_angle.signum() } else { 0.0 };
+    let v_max = limit.min((LATERAL_ACCEL * radius).sqrt()).max(3.0);
+    let mut cws = Vec::new();
+    for (i, cw) in crosswalks.iter().enumerate() {
+        let mut inside: Option<(f64, f64)> = None;
+        let mut s = 0.0;
+        while s <= length {
+            if cw.polygon.covers(baseline.interpolate(s).position()) {
+                inside = Some(inside.map_or((s, s), |(a, _)| (a, s)));
+            }
+            s += 0.25;
+        }
+        if let Some((a, b)) = inside {
+            cws.push((i, a, b));
+        }
+    }
+    match ll {
+        LaneLike::Lane(l) => Piece {
+            id: l.id,
+            is_connector: false,
+            baseline,
+            length,
+            next: l.outgoing_connectors.clone(),
+            prev: Vec::new(),
+            left: l.left_neighbor,
+            right: l.right_neighbor,
+            block: l.roadblock_id,
+            turn: None,
+            v_max,
+            min_radius: radius,
+            curve_sign,
+            lo,
+            hi,
+            crosswalks: cws,
+        },
+        LaneLike::Connector(c) => Piece {
+            id: c.id,
+            is_connector: true,
+            baseline,
+            length,
+            next: if map.lane(c.to_lane).is_some() { vec![c.to_lane] } else { Vec::new() },
+            prev: Vec::new(),
+            left: None,
+            right: None,
+            block: c.roadblock_connector_id,
+            turn: Some(c.turn),
+            v_max,
+            min_radius: radius,
+            curve_sign,
+            lo,
+            hi,
+            crosswalks: cws,
+        },
+    }
+}
+
+/// Smallest radius of curvature along a polyline, measured over chords of about 3 m.
+fn min_radius(line: &Polyline) -> f64 {
+    let len = line.length();
+    let mut r = f64::INFINITY;
+    let mut s = 0.0;
+    while s + 3.0 <= len {
+        let h0 = line.interpolate(s).heading;
+        let h1 = line.interpolate(s + 3.0).heading;
+        let dh = normalize_angle(h1 - h0).abs();
+        if dh > 1e-6 {
+            r = r.min(3.0 / dh);
+        }
+        s += 1.0;
+    }
+    r
+}
+
+fn connector_conflicts(map: &Map) -> BTreeMap<MapId, Vec<MapId>> {
+    let cs = &map.layers.lane_connectors;
+    let samples: Vec<Vec<Point2>> = cs.iter().map(|c| c.baseline.resample(0.5).points().to_vec()).collect();
+    let bounds: Vec<(Point2, Point2)> = samples
+        .iter()
+        .map(|pts| {
+            pts.iter().fold(
+                (Point2::new(f64::INFINITY, f64::INFINITY), Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY)),
+                |(lo, hi), p| (Point2::new(lo.x.min(p.x), lo.y.min(p.y)), Point2::new(hi.x.max(p.x), hi.y.max(p.y))),
+            )
+        })
+        .collect();
+    let mut out: BTreeMap<MapId, Vec<MapId>> = BTreeMap::new();
+    for i in 0..cs.len() {
+        for j in (i + 1)..cs.len() {
+            let (a, b) = (&cs[i], &cs[j]);
+            let near_boxes = bounds[i].0.x - CONFLICT_DISTANCE <= bounds[j].1.x
+                && bounds[j].0.x - CONFLICT_DISTANCE <= bounds[i].1.x
+                && bounds[i].0.y - CONFLICT_DISTANCE <= bounds[j].1.y
+                && bounds[j].0.y - CONFLICT_DISTANCE <= bounds[i].1.y;
+            if !near_boxes {
+                continue;
+            }
+            // Connectors from one lane only diverge: their vehicles are ordered in that lane and follow each
+            // other, so they need no mutual exclusion (and excluding them avoids a follower blocking its leader).
+            if a.from_lane == b.from_lane {
+                continue;
+            }
+            let conflict = a.to_lane == b.to_lane
+                || samples[i].iter().any(|p| {
+                    let q = b.baseline.project(*p);
+                    q.point.distance(*p) < CONFLICT_DISTANCE
+                });
+            if conflict {
+                out.entry(a.id).or_default().push(b.id);
+                out.entry(b.id).or_default().push(a.id);
+            }
+        }
+    }
+    for v in out.values_mut() {
+        v.sort_unstable();
+    }
+    out
+}
+
+/// A point projected onto a piece: station along it (extrapolated before its start and after its end along the
+/// end headings) and signed lateral offset.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct OnPiece {
+    pub station: f64,
+    pub lateral: f64,
+    pub heading: f64,
+}
+
+/// Projects `p` onto a piece's baseline; the station runs past both ends along the end tangents.
+pub(crate) fn project(piece: &Piece, p: Point2) -> OnPiece {
+    let q = piece.baseline.project(p);
+    let end_tol = 1e-9;
+    if q.station <= end_tol || q.station >= piece.length - end_tol {
+        let at_start = q.station <= end_tol;
+        let pose = if at_start { piece.baseline.interpolate(0.0) } else { piece.baseline.interpolate(piece.length) };
+        let rel = pose.inverse_transform_point(p);
+        let base = if at_start { 0.0 } else { piece.length };
+        return OnPiece { station: base + rel.x, lateral: rel.y, heading: pose.heading };
+    }
+    OnPiece { station: q.station, lateral: q.lateral, heading: q.heading }
+}
+
+/// Pose on a piece at station `s` with a smooth heading (the chord over ±1 m), extrapolated past both ends.
+pub(crate) fn pose_on(piece: &Piece, s: f64) -> Pose2 {
+    let len = piece.length;
+    if s < 0.0 || s > len {
+        let end = if s < 0.0 { 0.0 } else { len };
+        let h = smooth_heading(piece, end);
+        let p = piece.baseline.interpolate(end).position();
+        let d = s - end;
+        return Pose2::new(p.x + d * h.cos(), p.y + d * h.sin(), h);
+    }
+    let p = piece.baseline.interpolate(s).position();
+    Pose2::new(p.x, p.y, smooth_heading(piece, s))
+}
+
+fn smooth_heading(piece: &Piece, s: f64) -> f64 {
+    let a = piece.baseline.interpolate((s - 1.0).max(0.0)).position();
+    let b = piece.baseline.interpolate((s + 1.0).min(piece.length)).position();
+    if a.distance(b) < 1e-9 {
+        piece.baseline.heading_at(s)
+    } else {
+        (b - a).angle()
+    }
+}
+
+/// Pose along a path of pieces at station `s` of the first piece (may run into later pieces), shifted left by
+/// `lat`.
+pub(crate) fn path_pose(map: &SimMap, path: &[MapId], s: f64, lat: f64) -> Pose2 {
+    let mut s = s;
+    for (k, id) in path.iter().enumerate() {
+        let p = map.p(*id);
+        if s <= p.length || k + 1 == path.len() {
+            let pose = pose_on(p, s);
+            let n = pose.direction().perp();
+            return Pose2::new(pose.x + n.x * lat, pose.y + n.y * lat, pose.heading);
+        }
+        s -= p.length;
+    }
+    Pose2::IDENTITY
+}
+
+/// Length of a path from station `s` of its first piece to its end.
+pub(crate) fn remaining(map: &SimMap, path: &[MapId], s: f64) -> f64 {
+    path.iter().map(|id| map.p(*id).length).sum::<f64>() - s
+}
+
+/// How far a body's corners leave the baseline on the outside of the tightest turn among a path's first
+/// pieces: `(reach²) / (2R)` for a body reaching `reach` metres ahead of (or around) its reference point.
+/// Returns (extra on the left, extra on the right).
+pub(crate) fn off_tracking(map: &SimMap, path: &[MapId], reach: f64) -> (f64, f64) {
+    let (mut left, mut right) = (0.0f64, 0.0f64);
+    for id in path.iter().take(3) {
+        let p = map.p(*id);
+        if p.curve_sign == 0.0 || !p.min_radius.is_finite() {
+            continue;
+        }
+        let extra = (reach * reach / (2.0 * p.min_radius.max(1.0))).min(2.0);
+        // The outside of a left turn is its right side.
+        if p.curve_sign > 0.0 {
+            right = right.max(extra);
+        } else {
+            left = left.max(extra);
+        }
+    }
+    (left, right)
+}

@@ -1,0 +1,256 @@
+//! End-to-end tests of the world: safety of the expert over generated scenes, coverage of situations and
+//! commands, determinism, splits.
+
+use super::*;
+use drivestack_scene::geom::segments_intersect;
+use drivestack_scene::{DrivingCommand, Map, Point2, Scene, Situation, PACIFICA};
+use std::sync::OnceLock;
+
+/// Enough logs for well over 1,000 scenes, generated once for all tests of this module.
+fn big_world() -> &'static World {
+    static W: OnceLock<World> = OnceLock::new();
+    W.get_or_init(|| {
+        let cfg = WorldConfig::default();
+        let mut logs = 12;
+        loop {
+            let w = generate_world(&cfg, 2024, logs, |_| {}).expect("generates");
+            if w.scenes().count() >= 1000 {
+                return w;
+            }
+            logs += 4;
+        }
+    })
+}
+
+/// Front bumper crossings of lane-connector entries whose light is red in both frames around the crossing.
+fn red_entries(map: &Map, scene: &Scene) -> usize {
+    let mut n = 0;
+    let frames = &scene.frames;
+    let cur = scene.current_index();
+    for k in cur..frames.len() - 1 {
+        let a = frames[k].ego.pose.advance(PACIFICA.front_length).position();
+        let b = frames[k + 1].ego.pose.advance(PACIFICA.front_length).position();
+        let later = frames[(k + 2).min(frames.len() - 1)].ego.pose.advance(PACIFICA.front_length).position();
+        let mut crossed: Vec<(u64, bool)> = Vec::new();
+        for c in &map.layers.lane_connectors {
+            let pose = c.baseline.interpolate(0.0);
+            let n = pose.direction().perp();
+            let (l, r) = (pose.position() + n * 1.9, pose.position() - n * 1.9);
+            if (b - a).dot(pose.direction()) > 0.0 && segments_intersect(a, b, l, r) {
+                crossed.push((c.id, frames[k].is_red(c.id) && frames[k + 1].is_red(c.id)));
+            }
+        }
+        // The connector the ego follows: the one whose baseline its front bumper is nearest to afterwards.
+        let chosen = crossed.iter().min_by(|x, y| {
+            let dx = map.connector(x.0).map_or(f64::INFINITY, |c| c.baseline.project(later).point.distance(later));
+            let dy = map.connector(y.0).map_or(f64::INFINITY, |c| c.baseline.project(later).point.distance(later));
+            dx.total_cmp(&dy)
+        });
+        if chosen.is_some_and(|c| c.1) {
+            n += 1;
+        }
+    }
+    n
+}
+
+#[test]
+fn expert_future_is_drivable_collision_free_and_stops_for_red() {
+    let w = big_world();
+    let maps: Vec<Map> = w.maps.iter().map(|l| Map::new(l.clone())).collect();
+    let mut scenes = 0;
+    let (mut off, mut overlaps, mut red) = (0, 0, 0);
+    for log in &w.logs {
+        let map = &maps[log.map_index];
+        for scene in &log.scenes {
+            scenes += 1;
+            for i in scene.current_index() + 1..scene.frames.len() {
+                let fp = scene.ego_footprint(i);
+                if !fp.corners().iter().all(|c| map.is_drivable(*c)) {
+                    off += 1;
+                }
+                overlaps += scene.frames[i].agents.iter().filter(|a| a.oriented_box().intersects(&fp)).count();
+            }
+            red += red_entries(map, scene);
+        }
+    }
+    let v = w.violations();
+    eprintln!("{scenes} scenes in {} logs; counters {v:?}", w.logs.len());
+    assert!(scenes >= 1000);
+    assert_eq!(
+        (off, overlaps, red),
+        (0, 0, 0),
+        "future poses off the drivable area / overlapping agents / red entries"
+    );
+    assert_eq!((v.ego_collisions, v.ego_off_drivable, v.ego_red_light_entries), (0, 0, 0), "{v:?}");
+}
+
+#[test]
+fn every_situation_and_command_occurs() {
+    let w = big_world();
+    let st = summarize(w.scenes());
+    eprintln!("{st}");
+    for s in Situation::ALL {
+        assert!(st.situations[&s] > 0, "no scene tagged {}", s.name());
+    }
+    for c in [DrivingCommand::Left, DrivingCommand::Straight, DrivingCommand::Right] {
+        assert!(st.commands[&c] > 0, "no scene with command {}", c.name());
+    }
+    assert_eq!(st.speed_histogram.iter().sum::<usize>(), st.scenes);
+    assert!(st.speed_histogram[5] > 0, "the ego drives at 10-12 m/s somewhere");
+}
+
+#[test]
+fn scenes_are_cut_like_navsim() {
+    let w = big_world();
+    let log = &w.logs[0];
+    let s = &log.scenes[0];
+    assert_eq!((s.num_history_frames, s.num_future_frames, s.frames.len()), (4, 8, 12));
+    assert_eq!(s.cameras.len(), drivestack_scene::navsim_rig().len());
+    assert_eq!(s.token, s.current_frame().token);
+    for f in &s.frames {
+        assert_eq!(f.token.len(), 16);
+        assert!(f.token.chars().all(|c| c.is_ascii_hexdigit()));
+        let ids: Vec<u64> = f.traffic_lights.iter().map(|l| l.lane_connector_id).collect();
+        let mut sorted = ids.clone();
+        sorted.sort_unstable();
+        assert_eq!(ids, sorted);
+        assert!(!f.roadblock_ids.is_empty());
+        for a in &f.agents {
+            assert!(a.pose.position().distance(f.ego.pose.position()) <= 70.0 + 1e-9);
+        }
+    }
+    for pair in s.frames.windows(2) {
+        assert_eq!(pair[1].timestamp_us - pair[0].timestamp_us, 500_000);
+    }
+    // Stride 1: consecutive scenes are one frame apart.
+    assert_eq!(log.scenes[1].frames[0].token, s.frames[1].token);
+    // Tokens are unique over the world.
+    let mut tokens: Vec<&str> = w.scenes().map(|s| s.token.as_str()).collect();
+    let n = tokens.len();
+    tokens.sort_unstable();
+    tokens.dedup();
+    assert_eq!(tokens.len(), n);
+    // Track tokens are stable: an agent seen in two frames keeps its token and moves plausibly.
+    let (f0, f1) = (&s.frames[0], &s.frames[1]);
+    let mut matched = 0;
+    for a in &f0.agents {
+        if let Some(b) = f1.agents.iter().find(|b| b.track_token == a.track_token) {
+            assert!(a.pose.position().distance(b.pose.position()) < 12.0);
+            matched += 1;
+        }
+    }
+    assert!(matched > 0);
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_differs() {
+    let cfg = WorldConfig { log_duration_s: 20.0, ..WorldConfig::default() };
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        pool.install(|| generate_world(&cfg, seed, 3, |_| {}).expect("generates"))
+    };
+    let bytes = |w: &World| serde_json::to_vec(&w.logs).expect("serializes");
+    let a = run(1, 5);
+    let b = run(2, 5);
+    assert_eq!(bytes(&a), bytes(&b));
+    assert_eq!(a.maps, b.maps);
+    assert_eq!(a.splits, b.splits);
+    let c = run(2, 6);
+    assert_ne!(bytes(&a), bytes(&c));
+    // One log alone is the same log as inside the world.
+    let single = generate_log(&cfg, 5, 2).expect("generates");
+    assert_eq!(serde_json::to_vec(&single).expect("x"), serde_json::to_vec(&a.logs[2]).expect("x"));
+}
+
+#[test]
+fn splits_cover_every_log_once() {
+    let w = big_world();
+    let s = &w.splits;
+    assert!(!s.test.is_empty() && !s.val.is_empty());
+    let mut all: Vec<&String> = s.train.iter().chain(&s.val).chain(&s.test).collect();
+    assert_eq!(all.len(), w.logs.len());
+    all.sort();
+    all.dedup();
+    assert_eq!(all.len(), w.logs.len());
+    let n = w.logs.len() as f64;
+    assert!((s.train.len() as f64) >= 0.7 * n, "{:?}", (s.train.len(), s.val.len(), s.test.len()));
+}
+
+#[test]
+fn driving_command_follows_the_route_centreline() {
+    use drivestack_scene::{Polyline, Pose2};
+    let straight = Polyline::new((0..=40).map(|i| Point2::new(i as f64, 0.0)).collect());
+    assert_eq!(scenes::driving_command(Some(&straight), Pose2::new(5.0, 0.0, 0.0)), DrivingCommand::Straight);
+    assert_eq!(scenes::driving_command(Some(&straight), Pose2::new(25.0, 0.0, 0.0)), DrivingCommand::Unknown);
+    assert_eq!(scenes::driving_command(None, Pose2::new(5.0, 0.0, 0.0)), DrivingCommand::Unknown);
+    // A left turn: 10 m straight, then a quarter circle of radius 10 m to the left.
+    let mut pts: Vec<Point2> = (0..=10).map(|i| Point2::new(i as f64, 0.0)).collect();
+    for k in 1..=30 {
+        let a = k as f64 / 30.0 * std::f64::consts::FRAC_PI_2;
+        pts.push(Point2::new(10.0 + 10.0 * a.sin(), 10.0 - 10.0 * a.cos()));
+    }
+    pts.extend((1..=20).map(|i| Point2::new(20.0, 10.0 + i as f64)));
+    let left = Polyline::new(pts.clone());
+    assert_eq!(scenes::driving_command(Some(&left), Pose2::new(0.0, 0.0, 0.0)), DrivingCommand::Left);
+    let right = Polyline::new(pts.iter().map(|p| Point2::new(p.x, -p.y)).collect());
+    assert_eq!(scenes::driving_command(Some(&right), Pose2::new(0.0, 0.0, 0.0)), DrivingCommand::Right);
+}
+
+#[test]
+fn summary_counts_what_it_sees() {
+    let w = big_world();
+    let st = summarize(w.logs[0].scenes.iter());
+    assert_eq!(st.scenes, w.logs[0].scenes.len());
+    assert_eq!(st.commands.values().sum::<usize>(), st.scenes);
+    let stopped = w.logs[0].scenes.iter().filter(|s| s.current_frame().ego.velocity.norm() < 0.2).count();
+    assert_eq!(st.situations[&Situation::Stopped], stopped);
+    let text = st.to_string();
+    assert!(text.contains("pedestrian_crossing") && text.contains("straight"));
+}
+
+/// Diagnostics (run with `--ignored --nocapture`): per-log frames, longest stop and counters.
+#[test]
+#[ignore]
+fn print_log_diagnostics() {
+    let w = big_world();
+    for log in &w.logs {
+        let mut frames: Vec<&drivestack_scene::Frame> = Vec::new();
+        for s in &log.scenes {
+            if frames.is_empty() {
+                frames.extend(s.frames.iter());
+            } else {
+                frames.push(s.frames.last().expect("frames"));
+            }
+        }
+        let mut longest = 0;
+        let mut run = 0;
+        for f in &frames {
+            if f.ego.velocity.norm() < 0.2 {
+                run += 1;
+                longest = longest.max(run);
+            } else {
+                run = 0;
+            }
+        }
+        let st = summarize(log.scenes.iter());
+        eprintln!(
+            "{} frames {} scenes {} longest stop {:.1}s cmds {:?} sit {:?} {:?}",
+            log.log_name,
+            log.frames,
+            log.scenes.len(),
+            longest as f64 * 0.5,
+            st.commands.values().collect::<Vec<_>>(),
+            st.situations.values().collect::<Vec<_>>(),
+            log.violations
+        );
+    }
+    eprintln!("{}", summarize(w.scenes()));
+}
+
+#[test]
+#[ignore]
+fn print_one_log() {
+    let n: usize = std::env::var("DS_LOG").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let log = generate_log(&WorldConfig::default(), 2024, n).expect("x");
+    eprintln!("{:?}", log.violations);
+}

@@ -1,0 +1,137 @@
+//! Command-line arguments.
+
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+/// DriveStack: a driving VLA research stack (synthetic NAVSIM-like world, scorer, renderer, model).
+#[derive(Debug, Parser)]
+#[command(name = "drivestack", version, propagate_version = true)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug); RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the whole pipeline on the embedded default: generate a small synthetic world, check it, print its
+    /// statistics and draw a few scenes.
+    Demo(DemoArgs),
+    /// Generate a synthetic NAVSIM-like dataset (maps, logs, scenes) into a directory.
+    Generate(GenerateArgs),
+    /// Check a dataset or print its statistics.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
+    /// Draw pictures of scenes.
+    #[command(subcommand)]
+    Render(RenderCommand),
+    /// Measure speed (warm-up, then the median of several runs).
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Output directory (dataset, statistics, pictures); replaced if it exists.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Number of logs of the demo world.
+    #[arg(long, default_value_t = 6)]
+    pub logs: usize,
+    /// Seed of the demo world.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of scenes to draw.
+    #[arg(long, default_value_t = 4)]
+    pub pictures: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Output dataset directory (must be empty or absent unless --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of logs (each a continuous simulation on its own map).
+    #[arg(long, default_value_t = 20)]
+    pub logs: usize,
+    /// Seed; the same seed and config give byte-identical output.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// World configuration (TOML); defaults are documented in configs/world.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Replace an existing non-empty output directory.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Verify a dataset: manifest, every scene file (fields, tokens, timestamps, numbers), maps and images.
+    /// Reports every problem with file and field; exits non-zero if there is any.
+    Check {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print statistics: logs and scenes per split, driving commands, situations, speeds, agents.
+    Stats {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Print the statistics as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum RenderCommand {
+    /// A bird's-eye view of one scene: map layers, agents with headings, lights, ego history and expert future,
+    /// with a legend.
+    Bev(RenderBevArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RenderBevArgs {
+    /// Dataset directory.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Scene token (see `dataset stats` or the files under scenes/).
+    #[arg(long)]
+    pub scene: String,
+    /// Output PNG file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Half-width of the view in metres.
+    #[arg(long, default_value_t = 40.0)]
+    pub range: f64,
+    /// Resolution in metres per pixel.
+    #[arg(long, default_value_t = 0.1)]
+    pub resolution: f64,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Generation speed: seconds to generate 1,000 scenes without images (bench `generate_1000_scenes`).
+    Generate(BenchGenerateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchGenerateArgs {
+    /// Scenes to generate per run.
+    #[arg(long, default_value_t = 1000)]
+    pub scenes: usize,
+    /// Measured runs (after one warm-up run).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}

@@ -1,0 +1,118 @@
+//! `drivestack demo`: the whole pipeline on the embedded default, as far as it exists. For now: generate a
+//! small synthetic world, check it, print its statistics and draw a few scenes (one per situation where
+//! possible) with a contact sheet and a short report.
+
+use crate::cli::DemoArgs;
+use crate::commands::generate::{simulate, write_atomic, write_world};
+use anyhow::{bail, Context, Result};
+use drivestack_raster::{grid, render_scene_bev, save_png, BevPlotOptions};
+use drivestack_scene::dataset;
+use drivestack_scene::{Map, Scene, Situation};
+use drivestack_world::{summarize, WorldConfig};
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+use std::process::ExitCode;
+
+/// Picks up to `n` scenes that together show as many situations as possible, then fills up with scenes spread
+/// over the world.
+fn pick_scenes<'a>(scenes: &[&'a Scene], n: usize) -> Vec<(&'a Scene, Option<Situation>)> {
+    let mut picked: Vec<(&Scene, Option<Situation>)> = Vec::new();
+    let mut used = BTreeSet::new();
+    for sit in Situation::ALL {
+        if picked.len() >= n {
+            break;
+        }
+        if let Some(s) = scenes.iter().find(|s| s.situations.contains(&sit) && !used.contains(&s.token)) {
+            used.insert(s.token.clone());
+            picked.push((s, Some(sit)));
+        }
+    }
+    let mut i = 0;
+    while picked.len() < n && i < scenes.len() {
+        let s = scenes[(i * 7919) % scenes.len()];
+        if used.insert(s.token.clone()) {
+            picked.push((s, None));
+        }
+        i += 1;
+    }
+    picked
+}
+
+pub fn run(args: &DemoArgs) -> Result<ExitCode> {
+    if args.logs == 0 {
+        bail!("--logs 0: the demo needs at least one log");
+    }
+    let cfg = WorldConfig::default();
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let data_dir = out.join("dataset");
+    let t0 = std::time::Instant::now();
+
+    println!("[1/4] generating a synthetic world: {} logs, seed {}", args.logs, args.seed);
+    let world = simulate(&cfg, args.seed, args.logs, true)?;
+    let manifest = write_world(&world, &cfg, args.seed, &data_dir, true)?;
+    println!(
+        "      {} logs, {} scenes, {} maps -> {} ({:.1} s)",
+        manifest.counts.logs,
+        manifest.counts.scenes,
+        manifest.maps.len(),
+        data_dir.display(),
+        t0.elapsed().as_secs_f64()
+    );
+
+    println!("[2/4] checking the dataset");
+    let report = dataset::check(&data_dir);
+    println!("      {}", report.to_string().lines().last().unwrap_or_default());
+    if !report.is_ok() {
+        println!("{report}");
+        bail!("the generated dataset in {} has problems (listed above)", data_dir.display());
+    }
+
+    println!("[3/4] statistics");
+    let stats = dataset::stats(&data_dir)?;
+    let world_stats = summarize(world.scenes());
+    let violations = world.violations();
+    let stats_text = format!("{stats}\n\n{world_stats}\n\nsimulation safety counters (10 Hz): {violations:?}\n");
+    println!("{stats_text}");
+    write_atomic(&out.join("stats.txt"), stats_text.as_bytes())?;
+
+    println!("[4/4] drawing scenes");
+    let maps: Vec<Map> = world.maps.iter().cloned().map(Map::new).collect();
+    let map_of = |name: &str| maps.iter().find(|m| m.layers.name == name);
+    let scenes: Vec<&Scene> = world.scenes().collect();
+    let mut images = Vec::new();
+    let mut report_md = String::new();
+    let _ = writeln!(report_md, "# DriveStack demo\n");
+    let _ = writeln!(
+        report_md,
+        "{} logs, {} scenes on {} maps, seed {}; dataset check: {} problems.\n",
+        manifest.counts.logs,
+        manifest.counts.scenes,
+        manifest.maps.len(),
+        args.seed,
+        report.problems.len()
+    );
+    let _ = writeln!(report_md, "```\n{stats_text}```\n");
+    let opts = BevPlotOptions::default();
+    for (scene, sit) in pick_scenes(&scenes, args.pictures) {
+        let Some(map) = map_of(&scene.map_name) else {
+            bail!("scene {} refers to map {} which the world does not hold", scene.token, scene.map_name);
+        };
+        let image = render_scene_bev(scene, map, &opts);
+        let label = sit.map(|s| s.name()).unwrap_or("scene");
+        let file = out.join(format!("bev_{label}_{}.png", scene.token));
+        save_png(&file, &image)?;
+        println!("      {}", file.display());
+        let _ = writeln!(report_md, "![{label}]({})\n", file.file_name().and_then(|f| f.to_str()).unwrap_or_default());
+        images.push(image);
+    }
+    if !images.is_empty() {
+        let sheet = grid(&images, 2, 8);
+        let file = out.join("overview.png");
+        save_png(&file, &sheet)?;
+        println!("      {}", file.display());
+    }
+    write_atomic(&out.join("report.md"), report_md.as_bytes())?;
+    println!("done in {:.1} s; report: {}", t0.elapsed().as_secs_f64(), out.join("report.md").display());
+    Ok(ExitCode::SUCCESS)
+}

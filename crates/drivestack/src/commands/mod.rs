@@ -1,0 +1,23 @@
+//! One module per verb.
+
+pub mod bench;
+pub mod dataset;
+pub mod demo;
+pub mod generate;
+pub mod render;
+
+use crate::cli::{BenchCommand, Command, DatasetCommand, RenderCommand};
+use anyhow::Result;
+use std::process::ExitCode;
+
+/// Runs a parsed command.
+pub fn run(command: Command) -> Result<ExitCode> {
+    match command {
+        Command::Demo(a) => demo::run(&a),
+        Command::Generate(a) => generate::run(&a),
+        Command::Dataset(DatasetCommand::Check { dir, json }) => dataset::check(&dir, json),
+        Command::Dataset(DatasetCommand::Stats { dir, json }) => dataset::stats(&dir, json),
+        Command::Render(RenderCommand::Bev(a)) => render::bev(&a),
+        Command::Bench(BenchCommand::Generate(a)) => bench::generate(&a),
+    }
+}
