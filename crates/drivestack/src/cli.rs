@@ -53,7 +53,7 @@ pub struct GenerateArgs {
     /// Output dataset directory (must be empty or absent unless --force).
     #[arg(long)]
     pub out: PathBuf,
-    /// Number of logs (each a continuous simulation on its own map).
+    /// Number of logs (each a continuous simulation; log i drives on map i % maps of the config).
     #[arg(long, default_value_t = 20)]
     pub logs: usize,
     /// Seed; the same seed and config give byte-identical output.

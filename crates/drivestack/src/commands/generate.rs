@@ -113,3 +113,16 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The documented config file must stay equal to the built-in defaults.
+    #[test]
+    fn shipped_config_is_the_default() {
+        let text = include_str!("../../../../configs/world.toml");
+        let cfg = WorldConfig::from_toml(text).expect("configs/world.toml parses");
+        assert_eq!(cfg, WorldConfig::default(), "configs/world.toml differs from WorldConfig::default()");
+    }
+}
