@@ -7,9 +7,9 @@
 //! stride = 1              # frames between consecutive scenes
 //!
 //! [traffic]
-//! vehicles = 36
+//! vehicles = 50
 //! cyclists = 3
-//! pedestrians = 24
+//! pedestrians = 36
 //! parked_cars = 8
 //! static_objects = 10
 //!
@@ -18,7 +18,7 @@
 //! test = 0.1
 //! ```
 
-use crate::roadnet::MapConfig;
+use crate::roadnet::{MapConfig, MapConfigError};
 use serde::{Deserialize, Serialize};
 
 /// Errors of configuration parsing and validation.
@@ -26,6 +26,8 @@ use serde::{Deserialize, Serialize};
 pub enum ConfigError {
     #[error("world config: {0}")]
     Parse(#[from] toml::de::Error),
+    #[error("world config: [map] {0}")]
+    Map(#[from] MapConfigError),
     #[error("world config: `{key}` = {value}: {why}")]
     Invalid { key: &'static str, value: String, why: &'static str },
 }
@@ -59,11 +61,11 @@ pub struct WorldConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrafficConfig {
-    /// Moving vehicles kept on the map (default 36): spawned at map entries when fewer remain.
+    /// Moving vehicles kept on the map (default 50): spawned at map entries when fewer remain.
     pub vehicles: usize,
     /// Cyclists kept on the map (default 3); they ride in the rightmost lane.
     pub cyclists: usize,
-    /// Pedestrians (default 24): some walk sidewalks, some cross at crosswalks.
+    /// Pedestrians (default 36): some walk sidewalks, some cross at crosswalks.
     pub pedestrians: usize,
     /// Parked cars in carparks and curbside spots (default 8).
     pub parked_cars: usize,
@@ -103,7 +105,7 @@ impl Default for WorldConfig {
 
 impl Default for TrafficConfig {
     fn default() -> Self {
-        Self { vehicles: 36, cyclists: 3, pedestrians: 24, parked_cars: 8, static_objects: 10, speed_spread: 0.25 }
+        Self { vehicles: 50, cyclists: 3, pedestrians: 36, parked_cars: 8, static_objects: 10, speed_spread: 0.25 }
     }
 }
 
@@ -187,6 +189,7 @@ impl WorldConfig {
         if s.val + s.test >= 1.0 {
             return Err(invalid("split.test", s.test, "val + test must leave logs for train"));
         }
+        self.map.validate()?;
         Ok(())
     }
 }
@@ -219,6 +222,8 @@ mod tests {
         assert!(err.to_string().contains("stride"), "{err}");
         let err = WorldConfig::from_toml("[split]\nval = 0.5\ntest = 0.5\n").expect_err("invalid");
         assert!(err.to_string().contains("split.test"), "{err}");
+        let err = WorldConfig::from_toml("[map]\nlane_width = 9.0\n").expect_err("invalid");
+        assert!(err.to_string().contains("lane_width"), "{err}");
         let err = WorldConfig::from_toml("route_min_intersections = 3\nroute_max_intersections = 2\n").expect_err("x");
         assert!(err.to_string().contains("route_max_intersections"), "{err}");
     }

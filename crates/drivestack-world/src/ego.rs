@@ -36,9 +36,9 @@ pub struct WorldView<'a> {
 }
 
 impl WorldView<'_> {
-    /// Whether another vehicle holds a connector that conflicts with `connector`.
+    /// Whether another vehicle holds a connector that conflicts with `connector` ([`SimMap::ego_conflicts`]).
     pub fn conflict_claimed(&self, connector: MapId) -> bool {
-        self.map.conflicts(connector).iter().any(|c| self.claimed.get(c).is_some_and(|v| !v.is_empty()))
+        self.map.ego_conflicts(connector).any(|c| self.claimed.get(&c).is_some_and(|v| !v.is_empty()))
     }
 }
 
@@ -178,6 +178,18 @@ impl RuleBasedExpert {
     }
 }
 
+/// Whether a pedestrian is on (or in 2 s will be on) a crosswalk that connector `c` crosses.
+fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId) -> bool {
+    let piece = view.map.p(c);
+    piece.crosswalks.iter().any(|(k, _, _)| {
+        let poly = &view.map.crosswalks[*k].polygon;
+        view.bodies
+            .iter()
+            .filter(|b| b.pedestrian)
+            .any(|b| poly.contains(b.center) || poly.contains(b.center + b.velocity * 2.0))
+    })
+}
+
 /// The lane of `lane`'s roadblock, nearest to it, that one of `connectors` leaves from.
 fn needed_lane(map: &SimMap, lane: MapId, connectors: &[MapId]) -> Option<MapId> {
     let l = map.map.lane(lane)?;
@@ -291,7 +303,8 @@ impl EgoDriver for RuleBasedExpert {
                             comfortable || v < 0.5 || d / v > ttr - 0.5
                         }
                         _ => false,
-                    } || view.conflict_claimed(*id);
+                    } || view.conflict_claimed(*id)
+                        || walkers_on_crosswalks(view, *id);
                     if must_stop {
                         stop = Some(d - STOP_MARGIN);
                     }
@@ -321,17 +334,6 @@ impl EgoDriver for RuleBasedExpert {
             (None, None) => None,
         };
         let a_idm = self.idm.accel(v, v0, leader).min(a_curve.max(-COMFORT_DECEL));
-        if std::env::var("DS_DEBUG_EGO").is_ok() && (view.t * 10.0).round() as i64 % 10 == 0 {
-            let hk =
-                hit.and_then(|h| view.bodies.iter().find(|b| b.id == h.id).map(|b| (b.kind, h.gap, h.speed, b.lane)));
-            eprintln!(
-                "t={:.1} v={v:.2} path={:?} s={:.1} stop={stop:?} hit={hk:?} v0={v0:.1} need={need:?} lc={}",
-                view.t,
-                &self.path[..self.path.len().min(3)],
-                self.s,
-                self.lc.is_some()
-            );
-        }
         let mut a = if a_idm < -COMFORT_DECEL { a_idm.max(-MAX_DECEL) } else { a_idm.min(MAX_ACCEL) };
         if a > self.a {
             a = a.min(self.a + 4.0 * dt);

@@ -352,7 +352,7 @@ pub fn simulate_log(
         }
         sim.step();
     }
-    let scenes = cut_scenes(&frames, &infos, &lname, &mname, cfg.stride, map);
+    let scenes = cut_scenes(&frames, &infos, &lname, &mname, cfg.stride);
     Ok(GeneratedLog {
         log_name: lname,
         map_name: mname,

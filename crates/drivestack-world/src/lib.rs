@@ -13,7 +13,31 @@
 //!   tags and the camera rig, split by log into train / val / test.
 //!
 //! Entry points: [`generate_world`] (rayon over logs) and [`generate_log`]; [`summarize`] for statistics;
-//! [`WorldConfig`] for the TOML configuration. Every output is a pure function of the config and the seed.
+//! [`WorldConfig`] for the TOML configuration. Every output is a pure function of the config and the seed (the
+//! thread count does not matter).
+//!
+//! ```no_run
+//! use drivestack_world::{generate_world, summarize, WorldConfig};
+//! let cfg = WorldConfig::from_toml("log_duration_s = 30.0\n").expect("valid config");
+//! let world = generate_world(&cfg, 42, 10, |done| eprintln!("{done} logs done")).expect("generates");
+//! // world.maps: one MapLayers per map (stored once); world.logs[i].scenes: NAVSIM scenes of log i;
+//! // world.splits: log names per split; world.violations(): the 10 Hz safety counters summed over logs.
+//! println!("{}", summarize(world.scenes()));
+//! ```
+//!
+//! Public API:
+//! - [`WorldConfig`] (+ [`TrafficConfig`], [`SplitConfig`], the generator's [`roadnet::MapConfig`]):
+//!   `Default` (documented defaults), `from_toml`, `to_toml`, `validate` ([`ConfigError`] names the key);
+//! - [`generate_world`]`(cfg, seed, logs, progress) -> Result<World, WorldError>`; [`World`] `{ maps, logs,
+//!   splits }`; [`GeneratedLog`] `{ log_name, map_name, map_index, frames, scenes, violations }`; [`Splits`];
+//! - [`generate_log`]`(cfg, seed, log_index)` (generates its own map; same bytes as inside a world);
+//!   [`generate::generate_map`], [`generate::sim_map`], [`generate::simulate_log`], [`generate::split_logs`],
+//!   [`map_name`], [`log_name`];
+//! - [`summarize`]`(scenes) -> WorldStats` with a `Display` table;
+//! - the ego: [`EgoDriver`] (`step(&WorldView, dt) -> EgoState`), [`WorldView`], [`EgoState`],
+//!   [`RuleBasedExpert`]; the map the driver sees: [`SimMap`] (lane graph as pieces, connector conflicts, lights,
+//!   crosswalks) built from a [`MapInput`] with a [`SignalTiming`];
+//! - [`Violations`]: ego collisions, ego off-drivable steps, ego red-light entries, agent collisions.
 
 pub mod config;
 pub mod ego;

@@ -48,7 +48,7 @@ pub struct Body {
     pub width: f64,
     pub velocity: Point2,
     pub height: f64,
-    /// Pedestrian: its predicted position counts too.
+    /// Pedestrian: its position predicted 2 s ahead counts too.
     pub pedestrian: bool,
     /// The lane or connector a simulated vehicle drives on (its target lane during a lane change).
     pub lane: Option<MapId>,
@@ -95,12 +95,13 @@ pub(crate) fn nearest_in_corridor<'a>(
     let mut best: Option<Hit> = None;
     let reach = c.lookahead + (c.front - c.rear) + 8.0;
     for b in bodies {
-        if b.id == me || b.center.distance(origin) > reach + b.radius() {
+        let r = reach + b.radius();
+        if b.id == me || dist2(b.center, origin) > r * r {
             continue;
         }
         let mut points = [Some(b.center), None];
         if b.pedestrian {
-            points[1] = Some(b.center + b.velocity * 1.5);
+            points[1] = Some(b.center + b.velocity * 2.0);
         }
         for p in points.into_iter().flatten() {
             if let Some(h) = locate(map, path, c, b, p) {
@@ -181,7 +182,7 @@ pub(crate) fn lane_change_gap(
     let piece = map.p(lane);
     let mut lead = f64::INFINITY;
     for b in bodies {
-        if b.id == me || b.center.distance(origin) > 90.0 {
+        if b.id == me || dist2(b.center, origin) > 90.0 * 90.0 {
             continue;
         }
         let mut in_lane = b.lane == Some(lane);
@@ -239,4 +240,11 @@ pub(crate) fn smoothstep_rate(x: f64) -> f64 {
         return 0.0;
     }
     6.0 * x * (1.0 - x)
+}
+
+/// Squared distance (cheaper than `Point2::distance`, which calls `hypot`).
+#[inline]
+pub(crate) fn dist2(a: Point2, b: Point2) -> f64 {
+    let d = a - b;
+    d.x * d.x + d.y * d.y
 }

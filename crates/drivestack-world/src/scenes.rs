@@ -4,7 +4,7 @@
 use crate::generate::mix;
 use crate::motion::EGO_ID;
 use crate::sim::Sim;
-use crate::simmap::{project, SimMap};
+use crate::simmap::{coarse_to_fine, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::DrivableKind;
 use drivestack_scene::scene::{NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES};
@@ -155,13 +155,13 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
     let center = PACIFICA.footprint(pose).center.position();
     info.in_intersection = map.map.intersection_at(center).is_some();
     if let Some((line, starts)) = &centre {
-        let s0 = line.project(here).station;
+        let s0 = coarse_to_fine(line, here).station;
         let front = s0 + PACIFICA.front_length;
         info.following = agents.iter().any(|a| {
             if a.kind != AgentKind::Vehicle {
                 return false;
             }
-            let q = line.project(a.pose.position());
+            let q = coarse_to_fine(line, a.pose.position());
             let ahead = q.station - front;
             ahead > -1.0
                 && ahead < 40.0 + a.length / 2.0
@@ -242,7 +242,6 @@ pub(crate) fn cut_scenes(
     log_name: &str,
     map_name: &str,
     stride: usize,
-    _map: &SimMap,
 ) -> Vec<Scene> {
     let need = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES;
     if frames.len() < need {

@@ -116,9 +116,11 @@ pub(crate) struct EgoRun {
 pub(crate) struct EgoIntent {
     pub active: bool,
     pub connectors: Vec<MapId>,
+    /// The roadblock the ego drives in (vehicles there are beside or ahead of it and never wait for it).
+    pub roadblock: Option<MapId>,
 }
 
-/// A vehicle about to reach a connector: (connector, seconds to its entry, light permits entry).
+/// A vehicle about to reach a connector: (connector, seconds until its front reaches the entry).
 pub(crate) type Approach = (MapId, f64);
 
 pub(crate) struct Sim<'m> {
@@ -298,7 +300,8 @@ impl<'m> Sim<'m> {
             }
             connectors.extend(next);
         }
-        EgoIntent { active, connectors: connectors.into_iter().collect() }
+        let roadblock = block.filter(|b| map.map.roadblock(*b).is_some());
+        EgoIntent { active, connectors: connectors.into_iter().collect(), roadblock }
     }
 
     /// Collision and drivable-area counters, and the red-light check of the ego's front bumper.
@@ -315,7 +318,8 @@ impl<'m> Sim<'m> {
                 if !driven(a) && !driven(b) {
                     continue;
                 }
-                if a.center.distance(b.center) > ra + b.radius() {
+                let r = ra + b.radius();
+                if crate::motion::dist2(a.center, b.center) > r * r {
                     continue;
                 }
                 if ba.intersects(&b.oriented_box()) {
@@ -326,50 +330,8 @@ impl<'m> Sim<'m> {
         for pair in now.difference(&self.contacts) {
             if pair.0 == EGO_ID {
                 self.violations.ego_collisions += 1;
-                if std::env::var("DS_DEBUG").is_ok() {
-                    let b = bodies.iter().find(|b| b.id == pair.1).expect("x");
-                    let vb = self
-                        .vehicles
-                        .iter()
-                        .find(|v| v.id == b.id)
-                        .map(|v| (v.path.clone(), v.s, v.lat, v.v, v.claims.clone(), v.length));
-                    let e = &bodies[0];
-                    let ego = self.ego.as_ref().expect("x");
-                    eprintln!(
-                        "EGO t={:.1} ego {:?} h={:.2} v={:.2} route {:?} idx {} | {:?} {:?} h={:.2} vel={:?} {:?}",
-                        self.t,
-                        e.center,
-                        e.heading,
-                        ego.state.speed,
-                        ego.route,
-                        ego.idx,
-                        b.kind,
-                        b.center,
-                        b.heading,
-                        b.velocity,
-                        vb
-                    );
-                }
             } else {
                 self.violations.agent_collisions += 1;
-                if std::env::var("DS_DEBUG").is_ok() {
-                    let a = bodies.iter().find(|b| b.id == pair.0).expect("x");
-                    let b = bodies.iter().find(|b| b.id == pair.1).expect("x");
-                    let va = self
-                        .vehicles
-                        .iter()
-                        .find(|v| v.id == a.id)
-                        .map(|v| (v.path.clone(), v.s, v.lat, v.v, v.claims.clone()));
-                    let vb = self
-                        .vehicles
-                        .iter()
-                        .find(|v| v.id == b.id)
-                        .map(|v| (v.path.clone(), v.s, v.lat, v.v, v.claims.clone()));
-                    eprintln!(
-                        "t={:.1} {:?} {:?} {:?} | {:?} {:?} {:?}",
-                        self.t, a.kind, a.center, va, b.kind, b.center, vb
-                    );
-                }
             }
         }
         self.contacts = now;

@@ -80,6 +80,7 @@ pub struct SimMap {
     pieces: Vec<Piece>,
     index: BTreeMap<MapId, usize>,
     conflicts: BTreeMap<MapId, Vec<MapId>>,
+    near_ego: BTreeMap<MapId, Vec<MapId>>,
     signals: Box<dyn SignalTiming>,
     signalized: Vec<MapId>,
     pub crosswalks: Vec<Crosswalk>,
@@ -94,6 +95,9 @@ pub struct SimMap {
 const LATERAL_ACCEL: f64 = 2.0;
 /// Connectors whose baselines come closer than this conflict (a vehicle's width plus a margin).
 const CONFLICT_DISTANCE: f64 = 3.2;
+/// The ego keeps a wider berth: connectors of other movements whose baselines come within this distance of its
+/// own conflict with it (its front corners swing out in turns).
+const EGO_CONFLICT_DISTANCE: f64 = 4.5;
 
 impl SimMap {
     pub fn new(input: MapInput) -> Self {
@@ -127,7 +131,8 @@ impl SimMap {
         for p in &mut pieces {
             p.prev = prev.remove(&p.id).unwrap_or_default();
         }
-        let mut conflicts = connector_conflicts(&map);
+        let mut conflicts = connector_conflicts(&map, CONFLICT_DISTANCE, false);
+        let near_ego = connector_conflicts(&map, EGO_CONFLICT_DISTANCE, true);
         for (a, b) in input.conflicts {
             if a != b && map.connector(a).is_some() && map.connector(b).is_some() {
                 conflicts.entry(a).or_default().push(b);
@@ -147,6 +152,7 @@ impl SimMap {
             pieces,
             index,
             conflicts,
+            near_ego,
             signals: input.signals,
             signalized,
             crosswalks,
@@ -170,6 +176,12 @@ impl SimMap {
     /// Lane connectors whose paths cross, merge or diverge with this one's.
     pub fn conflicts(&self, connector: MapId) -> &[MapId] {
         self.conflicts.get(&connector).map(|v| v.as_slice()).unwrap_or(&[])
+    }
+    /// Conflicts of a connector the ego drives on: [`SimMap::conflicts`] plus connectors of other movements
+    /// whose baselines come within 4.5 m.
+    pub fn ego_conflicts(&self, connector: MapId) -> impl Iterator<Item = MapId> + '_ {
+        let near = self.near_ego.get(&connector).map(|v| v.as_slice()).unwrap_or(&[]);
+        self.conflicts(connector).iter().chain(near.iter()).copied()
     }
     /// The light of a connector at time `t` (None: no light).
     pub fn light(&self, connector: MapId, t: f64) -> Option<LightState> {
@@ -282,7 +294,7 @@ fn min_radius(line: &Polyline) -> f64 {
     r
 }
 
-fn connector_conflicts(map: &Map) -> BTreeMap<MapId, Vec<MapId>> {
+fn connector_conflicts(map: &Map, distance: f64, skip_same_block: bool) -> BTreeMap<MapId, Vec<MapId>> {
     let cs = &map.layers.lane_connectors;
     let samples: Vec<Vec<Point2>> = cs.iter().map(|c| c.baseline.resample(0.5).points().to_vec()).collect();
     let bounds: Vec<(Point2, Point2)> = samples
@@ -298,22 +310,22 @@ fn connector_conflicts(map: &Map) -> BTreeMap<MapId, Vec<MapId>> {
     for i in 0..cs.len() {
         for j in (i + 1)..cs.len() {
             let (a, b) = (&cs[i], &cs[j]);
-            let near_boxes = bounds[i].0.x - CONFLICT_DISTANCE <= bounds[j].1.x
-                && bounds[j].0.x - CONFLICT_DISTANCE <= bounds[i].1.x
-                && bounds[i].0.y - CONFLICT_DISTANCE <= bounds[j].1.y
-                && bounds[j].0.y - CONFLICT_DISTANCE <= bounds[i].1.y;
+            let near_boxes = bounds[i].0.x - distance <= bounds[j].1.x
+                && bounds[j].0.x - distance <= bounds[i].1.x
+                && bounds[i].0.y - distance <= bounds[j].1.y
+                && bounds[j].0.y - distance <= bounds[i].1.y;
             if !near_boxes {
                 continue;
             }
             // Connectors from one lane only diverge: their vehicles are ordered in that lane and follow each
             // other, so they need no mutual exclusion (and excluding them avoids a follower blocking its leader).
-            if a.from_lane == b.from_lane {
+            if a.from_lane == b.from_lane || (skip_same_block && a.roadblock_connector_id == b.roadblock_connector_id) {
                 continue;
             }
             let conflict = a.to_lane == b.to_lane
                 || samples[i].iter().any(|p| {
                     let q = b.baseline.project(*p);
-                    q.point.distance(*p) < CONFLICT_DISTANCE
+                    q.point.distance(*p) < distance
                 });
             if conflict {
                 out.entry(a.id).or_default().push(b.id);
@@ -338,7 +350,7 @@ pub(crate) struct OnPiece {
 
 /// Projects `p` onto a piece's baseline; the station runs past both ends along the end tangents.
 pub(crate) fn project(piece: &Piece, p: Point2) -> OnPiece {
-    let q = piece.baseline.project(p);
+    let q = coarse_to_fine(&piece.baseline, p);
     let end_tol = 1e-9;
     if q.station <= end_tol || q.station >= piece.length - end_tol {
         let at_start = q.station <= end_tol;
@@ -414,4 +426,35 @@ pub(crate) fn off_tracking(map: &SimMap, path: &[MapId], reach: f64) -> (f64, f6
         }
     }
     (left, right)
+}
+
+/// Vertex stride of the coarse pass of [`coarse_to_fine`].
+const COARSE_STRIDE: usize = 8;
+
+/// The projection of `p` onto a long polyline in two passes: the nearest of every 8th vertex, then the exact
+/// projection onto the segments around it. Lane baselines have a vertex per metre, so this is many times
+/// faster than a full scan; it gives the full scan's answer unless the polyline comes back within a few metres
+/// of itself, which lanes and connectors do not.
+pub(crate) fn coarse_to_fine(line: &Polyline, p: Point2) -> drivestack_scene::geom::PolylineProjection {
+    let pts = line.points();
+    let n = pts.len();
+    if n <= 4 * COARSE_STRIDE {
+        return line.project(p);
+    }
+    let mut best = (f64::INFINITY, 0usize);
+    let mut i = 0;
+    while i < n {
+        let d = crate::motion::dist2(pts[i], p);
+        if d < best.0 {
+            best = (d, i);
+        }
+        i += COARSE_STRIDE;
+    }
+    let d = crate::motion::dist2(pts[n - 1], p);
+    if d < best.0 {
+        best = (d, n - 1);
+    }
+    let first = best.1.saturating_sub(2 * COARSE_STRIDE);
+    let last = (best.1 + 2 * COARSE_STRIDE).min(n - 1);
+    line.project_in(p, first, last)
 }

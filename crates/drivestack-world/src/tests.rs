@@ -248,9 +248,43 @@ fn print_log_diagnostics() {
 }
 
 #[test]
+fn expert_drives_comfortably() {
+    let w = big_world();
+    let (mut n, mut hard, mut max_a, mut max_dh, mut max_v) = (0usize, 0usize, 0.0f64, 0.0f64, 0.0f64);
+    for s in w.scenes() {
+        let f = s.current_frame();
+        let a = f.ego.acceleration.x;
+        n += 1;
+        if a.abs() > 3.0 + 1e-9 {
+            hard += 1;
+        }
+        max_a = max_a.max(a.abs());
+        max_v = max_v.max(f.ego.velocity.x);
+        let next = &s.frames[s.current_index() + 1];
+        let dh = drivestack_scene::geom::normalize_angle(next.ego.pose.heading - f.ego.pose.heading).abs();
+        max_dh = max_dh.max(dh);
+    }
+    eprintln!(
+        "{n} frames: {hard} with |a| > 3, max |a| {max_a:.2}, max heading step {max_dh:.3} rad, max v {max_v:.1}"
+    );
+    assert!(hard * 100 <= n, "more than 1% of frames brake or accelerate harder than 3 m/s²");
+    assert!(max_a <= 8.0 + 1e-9);
+    assert!(max_v <= 15.6 + 1e-9, "speed limits hold");
+    assert!(max_dh < 0.8, "heading changes at most 0.8 rad in 0.5 s");
+}
+
+/// The speed target of the issue: 1,000 scenes in under 30 s on 2 cores. Meaningful in release only:
+/// `cargo test --release -p drivestack-world -- --ignored generation_speed --nocapture`.
+#[test]
 #[ignore]
-fn print_one_log() {
-    let n: usize = std::env::var("DS_LOG").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
-    let log = generate_log(&WorldConfig::default(), 2024, n).expect("x");
-    eprintln!("{:?}", log.violations);
+fn generation_speed() {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
+    let cfg = WorldConfig::default();
+    let start = std::time::Instant::now();
+    let w = pool.install(|| generate_world(&cfg, 77, 11, |_| {}).expect("generates"));
+    let secs = start.elapsed().as_secs_f64();
+    let n = w.scenes().count();
+    eprintln!("{n} scenes in {secs:.2} s ({:.0} scenes/s)", n as f64 / secs);
+    assert!(n >= 1000);
+    assert!(secs < 30.0);
 }

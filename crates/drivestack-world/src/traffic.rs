@@ -95,7 +95,7 @@ impl Sim<'_> {
         }
     }
 
-    /// Whether `veh` may enter connector `c` now (its front is `d_end` before the entry).
+    /// Whether `veh` may enter connector `c` now (its front is `d_end` before the entry); the error says why not.
     fn can_claim(
         &self,
         veh: &Vehicle,
@@ -104,27 +104,28 @@ impl Sim<'_> {
         intent: &EgoIntent,
         approaches: &[Approach],
         bodies: &[Body],
-    ) -> bool {
+    ) -> Result<(), &'static str> {
         let map = self.map;
         let piece = map.p(c);
         let v = veh.v;
         match map.light(c, self.t) {
-            Some(LightState::Red) => return false,
+            Some(LightState::Red) => return Err("red"),
             Some(LightState::Yellow) => {
                 let clear = (d_end.max(0.0) + piece.length + veh.length) / v.max(1.0);
                 if clear > map.time_to_red(c, self.t, 10.0) - 0.5 {
-                    return false;
+                    return Err("yellow");
                 }
             }
             _ => {}
         }
         let conflicts = map.conflicts(c);
         if conflicts.iter().any(|o| self.claims.get(o).is_some_and(|h| h.iter().any(|id| *id != veh.id))) {
-            return false;
+            return Err("claimed");
         }
         // The ego may enter a conflicting connector soon: let it go first.
-        if intent.active && intent.connectors.iter().any(|e| conflicts.contains(e)) {
-            return false;
+        let beside_ego = intent.roadblock.is_some_and(|rb| map.p(veh.path[0]).block == rb);
+        if intent.active && !beside_ego && intent.connectors.iter().any(|e| map.ego_conflicts(*e).any(|x| x == c)) {
+            return Err("ego");
         }
         // Yield to higher-ranked movements that arrive soon.
         let rank = turn_rank(piece.turn);
@@ -132,7 +133,7 @@ impl Sim<'_> {
             if *eta < 4.5 && conflicts.contains(oc) && turn_rank(map.p(*oc).turn) > rank {
                 let green = map.light(*oc, self.t) != Some(LightState::Red);
                 if green {
-                    return false;
+                    return Err("rank");
                 }
             }
         }
@@ -141,7 +142,7 @@ impl Sim<'_> {
             let busy =
                 self.peds.iter().any(|p| matches!(p.mode, PedMode::Crosser { cw: k, crossing: true, .. } if k == *cw));
             if busy {
-                return false;
+                return Err("walkers");
             }
         }
         // Room behind the connector's end, so that it does not block the intersection.
@@ -149,7 +150,8 @@ impl Sim<'_> {
             let ep = map.p(exit);
             let start = ep.baseline.first().unwrap_or_default();
             for b in bodies {
-                if b.id == veh.id || b.pedestrian || b.center.distance(start) > veh.length + 25.0 {
+                if b.id == veh.id || b.pedestrian || crate::motion::dist2(b.center, start) > (veh.length + 25.0).powi(2)
+                {
                     continue;
                 }
                 let q = project(ep, b.center);
@@ -158,11 +160,11 @@ impl Sim<'_> {
                     && q.station - b.length / 2.0 < veh.length + 4.0
                     && b.velocity.norm() < 3.0
                 {
-                    return false;
+                    return Err("exit");
                 }
             }
         }
-        true
+        Ok(())
     }
 
     pub(crate) fn step_vehicle(
@@ -240,7 +242,7 @@ impl Sim<'_> {
                         release(&mut self.claims, c, veh.id);
                     }
                 } else if d_end < v * v / (2.0 * 2.5) + 10.0
-                    && self.can_claim(&veh, c, d_end, intent, approaches, bodies)
+                    && self.can_claim(&veh, c, d_end, intent, approaches, bodies).is_ok()
                 {
                     veh.claims.push(c);
                     self.claims.entry(c).or_default().push(veh.id);
@@ -325,7 +327,7 @@ impl Sim<'_> {
 
     /// Whether no body stands within `r` metres of `p`.
     fn clear_around(&self, p: Point2, r: f64, bodies: &[Body]) -> bool {
-        bodies.iter().all(|b| b.pedestrian || b.center.distance(p) > r + b.radius())
+        bodies.iter().all(|b| b.pedestrian || crate::motion::dist2(b.center, p) > (r + b.radius()).powi(2))
     }
 
     /// Fills the map with vehicles and cyclists at random places on lanes (before the warm-up).

@@ -30,6 +30,11 @@ pub enum Command {
     /// Measure speed (warm-up, then the median of several runs).
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Score trajectories with NAVSIM's PDMS / EPDMS: one metric cache, or a planner on a dataset split.
+    Score(ScoreArgs),
+    /// Fit and evaluate the action codebook (trajectory ↔ scale and code tokens).
+    #[command(subcommand)]
+    Tokenizer(crate::commands::tokenizer::TokenizerCommand),
 }
 
 #[derive(Debug, Args)]
@@ -121,6 +126,8 @@ pub struct RenderBevArgs {
 pub enum BenchCommand {
     /// Generation speed: seconds to generate 1,000 scenes without images (bench `generate_1000_scenes`).
     Generate(BenchGenerateArgs),
+    /// Scorer speed: `score_batch_256` (proposals/s) and `score_single_human_filter` (ms).
+    Score(BenchScoreArgs),
 }
 
 #[derive(Debug, Args)]
@@ -130,6 +137,83 @@ pub struct BenchGenerateArgs {
     pub scenes: usize,
     /// Measured runs (after one warm-up run).
     #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Score metric version.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Metric {
+    /// navsim v1.1 PDMS.
+    V1,
+    /// navsim main EPDMS.
+    V2,
+}
+
+/// Planner scored by `score --dataset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Planner {
+    /// Straight ahead at the current speed (navsim's `ConstantVelocityAgent`).
+    ConstantVelocity,
+    /// The metric cache's PDM-Closed reference.
+    PdmClosed,
+    /// The logged expert future (navsim's `HumanAgent`).
+    Expert,
+}
+
+impl Planner {
+    pub fn name(self) -> &'static str {
+        match self {
+            Planner::ConstantVelocity => "constant-velocity",
+            Planner::PdmClosed => "pdm-closed",
+            Planner::Expert => "expert",
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct ScoreArgs {
+    /// A metric cache (the JSON interchange form); scores its `trajectory` or `--trajectories`.
+    #[arg(long, conflicts_with = "dataset")]
+    pub cache: Option<PathBuf>,
+    /// The previous frame's cache (0.5 s earlier) for extended comfort.
+    #[arg(long, requires = "cache")]
+    pub prev: Option<PathBuf>,
+    /// Metric version.
+    #[arg(long, value_enum, default_value_t = Metric::V2)]
+    pub metric: Metric,
+    /// Turn the v2 human penalty filter off.
+    #[arg(long)]
+    pub no_human_filter: bool,
+    /// A JSON list of trajectories (each 8 × [x, y, heading], ego-local), scored in one batch.
+    #[arg(long, requires = "cache")]
+    pub trajectories: Option<PathBuf>,
+    /// One JSON object per trajectory (keys nc dac ddc tlc ep ttc lk hc ec c score; absent metrics null).
+    #[arg(long)]
+    pub json: bool,
+    /// Add the 41 × 11 simulated states to the JSON output.
+    #[arg(long, requires = "json")]
+    pub states: bool,
+    /// A dataset directory: build metric caches from its scenes and score `--planner` on `--split`.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Dataset split.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Planner to score on the dataset.
+    #[arg(long, value_enum, default_value_t = Planner::Expert)]
+    pub planner: Planner,
+    /// Per-token CSV (navsim's column names); default: a file in the temporary directory (its path is printed).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchScoreArgs {
+    /// Measured runs (after one warm-up run).
+    #[arg(long, default_value_t = 5)]
     pub runs: usize,
     /// One JSON object per measurement.
     #[arg(long)]

@@ -5,6 +5,8 @@ pub mod dataset;
 pub mod demo;
 pub mod generate;
 pub mod render;
+pub mod score;
+pub mod tokenizer;
 
 use crate::cli::{BenchCommand, Command, DatasetCommand, RenderCommand};
 use anyhow::Result;
@@ -19,5 +21,8 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Dataset(DatasetCommand::Stats { dir, json }) => dataset::stats(&dir, json),
         Command::Render(RenderCommand::Bev(a)) => render::bev(&a),
         Command::Bench(BenchCommand::Generate(a)) => bench::generate(&a),
+        Command::Bench(BenchCommand::Score(a)) => score::bench(&a),
+        Command::Score(a) => score::run(&a),
+        Command::Tokenizer(c) => tokenizer::run(&c),
     }
 }
