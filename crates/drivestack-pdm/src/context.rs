@@ -25,6 +25,11 @@ fn ring(points: &[[f64; 2]]) -> Vec<Point2> {
     r
 }
 
+/// The polygon of a map object (open ring, holes kept).
+pub fn map_polygon(m: &crate::cache::MapObject) -> Polygon {
+    Polygon::with_holes(ring(&m.polygon), m.holes.iter().flatten().map(|h| ring(h)).collect())
+}
+
 /// The drivable-area map (`PDMDrivableMap`) with the derived per-polygon flags the ego-area test needs.
 #[derive(Debug, Clone)]
 pub struct DrivableMap {
@@ -35,15 +40,17 @@ pub struct DrivableMap {
 
 impl DrivableMap {
     pub fn new(cache: &MetricCache) -> Self {
-        let route: BTreeSet<&str> = cache.route_lane_ids.iter().map(String::as_str).collect();
-        let items = cache.map.iter().enumerate().map(|(i, m)| {
-            let holes = m.holes.iter().flatten().map(|h| ring(h)).collect();
-            (i as u32, Polygon::with_holes(ring(&m.polygon), holes))
-        });
+        Self::from_parts(&cache.map, &cache.route_lane_ids)
+    }
+
+    /// The map of `objects` with the lanes of `route_lane_ids` on route.
+    pub fn from_parts(objects: &[crate::cache::MapObject], route_lane_ids: &[String]) -> Self {
+        let route: BTreeSet<&str> = route_lane_ids.iter().map(String::as_str).collect();
+        let items = objects.iter().enumerate().map(|(i, m)| (i as u32, map_polygon(m)));
         Self {
             index: PolygonIndex::new(items),
-            kinds: cache.map.iter().map(|m| m.kind).collect(),
-            on_route: cache.map.iter().map(|m| m.kind.is_lane() && route.contains(m.token.as_str())).collect(),
+            kinds: objects.iter().map(|m| m.kind).collect(),
+            on_route: objects.iter().map(|m| m.kind.is_lane() && route.contains(m.token.as_str())).collect(),
         }
     }
 
@@ -132,6 +139,16 @@ pub struct ObsObject {
 }
 
 impl ObsObject {
+    /// An agent box of track `track`.
+    pub fn agent(track: u32, bbox: OrientedBox) -> Self {
+        let (lo, hi) = box_bounds(&bbox);
+        Self { track, polygon: bbox.polygon(), bbox: Some(bbox), lo, hi }
+    }
+    /// A red-light polygon.
+    pub fn red_light(polygon: Polygon) -> Self {
+        let (lo, hi) = polygon.bounds();
+        Self { track: u32::MAX, polygon, bbox: None, lo, hi }
+    }
     pub fn is_red_light(&self) -> bool {
         self.track == u32::MAX
     }

@@ -24,6 +24,7 @@
 pub mod bench;
 pub mod cache;
 pub mod centerline;
+pub mod closed;
 pub mod comfort;
 pub mod context;
 pub mod error;
@@ -31,8 +32,10 @@ pub mod interp;
 pub mod lqr;
 pub mod metrics;
 pub mod savgol;
+pub mod scene_cache;
 pub mod score;
 pub mod simulator;
+pub mod spd;
 pub mod state;
 
 pub use cache::MetricCache;

@@ -7,9 +7,11 @@
 //! the inverse and a Cholesky solve gives the same solution up to rounding (checked against the official
 //! simulated states to ≤ 1e-9, see the tests).
 
+use crate::spd::Factored;
 use crate::state::{idx, State, DT};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::PACIFICA;
+use std::sync::OnceLock;
 
 /// Tracking horizon in steps.
 pub const TRACKING_HORIZON: usize = 10;
@@ -26,65 +28,6 @@ const R_LAT: f64 = 1.0;
 /// Number of profile steps: 40 (one per simulation step).
 pub const M: usize = 40;
 
-/// In-place Cholesky factorisation of the SPD `n × n` matrix `a` (row-major, lower triangle used).
-/// Returns false when the matrix is not numerically positive definite.
-fn cholesky(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
-        }
-    }
-    true
-}
-
-/// Solves `L Lᵀ x = b` in place.
-fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
-}
-
-/// Solves the SPD system `m x = b` with one step of iterative refinement (keeps the ill-conditioned
-/// curvature fit of near-standstill plans as close to `pinv` as double precision allows).
-fn solve_spd(m: &[f64], n: usize, b: &[f64]) -> Option<Vec<f64>> {
-    let mut l = m.to_vec();
-    if !cholesky(&mut l, n) {
-        return None;
-    }
-    let mut x = b.to_vec();
-    cholesky_solve(&l, n, &mut x);
-    let mut r: Vec<f64> = (0..n).map(|i| b[i] - (0..n).map(|j| m[i * n + j] * x[j]).sum::<f64>()).collect();
-    cholesky_solve(&l, n, &mut r);
-    for (xi, ri) in x.iter_mut().zip(&r) {
-        *xi += ri;
-    }
-    Some(x)
-}
-
 /// `cumsum([x0, d0·dt, d1·dt, …])` (`_generate_profile_from_initial_condition_and_derivatives`).
 fn profile(x0: f64, derivs: &[f64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(derivs.len() + 1);
@@ -99,22 +42,46 @@ fn profile(x0: f64, derivs: &[f64]) -> Vec<f64> {
 
 /// Normal matrix of a "cumulative" design: `A[k, 0] = w0·g_k`, `A[k, j] = w1·g_k` for 1 ≤ j ≤ k (0 for j > k),
 /// where `gg[k]` = squared row norm factor. Entry (i, j) = wi·wj·Σ_{k ≥ max(i, j, 1 if either > 0)} gg[k].
-fn cumulative_normal_matrix(gg: &[f64], w0: f64, w1: f64) -> Vec<f64> {
-    let n = gg.len();
+fn cumulative_normal_matrix(gg: &[f64; M], w0: f64, w1: f64) -> [[f64; M]; M] {
     // suffix[k] = Σ_{k' ≥ k} gg[k'].
-    let mut suffix = vec![0.0; n + 1];
-    for k in (0..n).rev() {
+    let mut suffix = [0.0; M + 1];
+    for k in (0..M).rev() {
         suffix[k] = suffix[k + 1] + gg[k];
     }
-    let mut m = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
+    let mut m = [[0.0; M]; M];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
             let wi = if i == 0 { w0 } else { w1 };
             let wj = if j == 0 { w0 } else { w1 };
-            m[i * n + j] = wi * wj * suffix[i.max(j)];
+            *v = wi * wj * suffix[i.max(j)];
         }
     }
     m
+}
+
+/// The velocity fit's normal matrix (cumulative design of row factors `gg` plus the jerk penalty RᵀR).
+fn velocity_normal_matrix(gg: &[f64; M]) -> [[f64; M]; M] {
+    let dt2 = DT * DT;
+    let mut m = cumulative_normal_matrix(gg, DT, dt2);
+    // Jerk penalty RᵀR with R = [0 | D]. navsim's `_make_banded_difference_matrix` writes `D[:, 1:] = I` and
+    // then `D[:, :-1] = −I`, and the second assignment overwrites the +1 of every row but the last: D = −I with
+    // one extra +1 at (37, 38). So R row r has −1 at column r + 1, and row 37 also +1 at column 39 (PDMS.md
+    // §3.2 describes the intended banded difference; the official states are reproduced only with this one).
+    for r in 0..M - 2 {
+        m[r + 1][r + 1] += JERK_PENALTY;
+    }
+    let (a, b) = (M - 2, M - 1);
+    m[b][b] += JERK_PENALTY;
+    m[a][b] -= JERK_PENALTY;
+    m[b][a] -= JERK_PENALTY;
+    m
+}
+
+/// The factorised velocity-fit matrix of reference headings whose `cos² + sin²` all round to exactly 1 (the
+/// common case: then the matrix depends on dt and M only), built once.
+fn unit_velocity_factor() -> Option<&'static Factored<M>> {
+    static FACTOR: OnceLock<Option<Factored<M>>> = OnceLock::new();
+    FACTOR.get_or_init(|| Factored::new(velocity_normal_matrix(&[1.0; M]))).as_ref()
 }
 
 /// Reference velocity (40) and curvature (40) profiles of 41 reference poses (PDMS.md §3.2).
@@ -141,19 +108,11 @@ pub fn reference_profiles(poses: &[State]) -> Option<(Vec<f64>, Vec<f64>)> {
             aty[j] = if j == 0 { DT } else { dt2 } * acc;
         }
     }
-    let mut m = cumulative_normal_matrix(&gg, DT, dt2);
-    // Jerk penalty RᵀR with R = [0 | D]. navsim's `_make_banded_difference_matrix` writes `D[:, 1:] = I` and
-    // then `D[:, :-1] = −I`, and the second assignment overwrites the +1 of every row but the last: D = −I with
-    // one extra +1 at (37, 38). So R row r has −1 at column r + 1, and row 37 also +1 at column 39 (PDMS.md
-    // §3.2 describes the intended banded difference; the official states are reproduced only with this one).
-    for r in 0..M - 2 {
-        m[(r + 1) * M + (r + 1)] += JERK_PENALTY;
-    }
-    let (a, b) = (M - 2, M - 1);
-    m[b * M + b] += JERK_PENALTY;
-    m[a * M + b] -= JERK_PENALTY;
-    m[b * M + a] -= JERK_PENALTY;
-    let x = solve_spd(&m, M, &aty)?;
+    let x = if gg.iter().all(|&g| g == 1.0) {
+        unit_velocity_factor()?.solve(&aty)
+    } else {
+        Factored::new(velocity_normal_matrix(&gg))?.solve(&aty)
+    };
     let velocity = profile(x[0], &x[1..]);
     // Curvature fit: y = Δθ; A[k, 0] = v_k dt, A[k, j] = v_k dt² (1 ≤ j ≤ k).
     let mut gg = [0.0; M];
@@ -169,10 +128,10 @@ pub fn reference_profiles(poses: &[State]) -> Option<(Vec<f64>, Vec<f64>)> {
         *a *= if j == 0 { DT } else { dt2 };
     }
     let mut m = cumulative_normal_matrix(&gg, DT, dt2);
-    for i in 0..M {
-        m[i * M + i] += if i == 0 { INITIAL_CURVATURE_PENALTY } else { CURVATURE_RATE_PENALTY };
+    for (i, row) in m.iter_mut().enumerate() {
+        row[i] += if i == 0 { INITIAL_CURVATURE_PENALTY } else { CURVATURE_RATE_PENALTY };
     }
-    let x = solve_spd(&m, M, &aty)?;
+    let x = Factored::new(m)?.solve(&aty);
     let curvature = profile(x[0], &x[1..]);
     Some((velocity, curvature))
 }
@@ -268,15 +227,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn cholesky_solves_a_small_spd_system() {
-        let m = [4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
-        let b = [1.0, 2.0, 3.0];
-        let x = solve_spd(&m, 3, &b).expect("spd");
-        for i in 0..3 {
-            let r: f64 = (0..3).map(|j| m[i * 3 + j] * x[j]).sum();
-            assert!((r - b[i]).abs() < 1e-14);
-        }
-        assert!(solve_spd(&[1.0, 2.0, 2.0, 1.0], 2, &[1.0, 1.0]).is_none(), "indefinite");
+    fn unit_headings_use_the_shared_factor_with_the_same_result() {
+        // Straight heading-0 poses: every cos² + sin² is exactly 1, so the shared factor is used; it must
+        // equal a fresh factorisation of the same matrix bit for bit.
+        let mut gg = [1.0; M];
+        let shared = unit_velocity_factor().expect("spd");
+        let fresh = Factored::new(velocity_normal_matrix(&gg)).expect("spd");
+        let b: [f64; M] = std::array::from_fn(|k| (k as f64 * 0.37).sin());
+        let (x1, x2) = (shared.solve(&b), fresh.solve(&b));
+        assert!(x1.iter().zip(&x2).all(|(a, c)| a.to_bits() == c.to_bits()));
+        // One ulp off 1 is a different matrix and takes the general path.
+        gg[7] = 1.0 + f64::EPSILON;
+        assert_ne!(velocity_normal_matrix(&gg), velocity_normal_matrix(&[1.0; M]));
     }
 
     #[test]

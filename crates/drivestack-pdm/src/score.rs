@@ -162,7 +162,7 @@ fn sim_error(field: &str) -> PdmError {
 }
 
 /// EP of a proposal against the pair's normaliser (§4.7).
-fn ep_v2(raw: f64, norm: f64) -> f64 {
+pub(crate) fn ep_v2(raw: f64, norm: f64) -> f64 {
     if norm > PROGRESS_THRESHOLD {
         (raw / norm).clamp(0.0, 1.0)
     } else {
@@ -180,7 +180,7 @@ fn ep_v1(raw: f64, mult: f64, norm: f64) -> f64 {
     }
 }
 
-fn v2_subscores(e: &ProposalEval, ep: f64) -> V2SubScores {
+pub(crate) fn v2_subscores(e: &ProposalEval, ep: f64) -> V2SubScores {
     V2SubScores { nc: e.nc, dac: e.dac, ddc: e.ddc, tlc: e.tlc, ep, ttc: e.ttc, lk: e.lk, hc: e.comfort }
 }
 

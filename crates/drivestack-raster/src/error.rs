@@ -20,6 +20,9 @@ pub enum RasterError {
         #[source]
         source: image::ImageError,
     },
+    /// An input array does not have the size its shape says.
+    #[error("{what}: expected {expected} values, got {got}")]
+    Shape { what: &'static str, expected: usize, got: usize },
     /// The path has no file name to write to.
     #[error("not a file path: {0}")]
     NotAFile(PathBuf),

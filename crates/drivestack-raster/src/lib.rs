@@ -25,18 +25,32 @@
 //!
 //! Pixel coordinates throughout are `f64` with pixel `(i, j)` covering `[i, i+1) × [j, j+1)`; y grows down.
 
+// `!(x > 0.0)` is used on purpose throughout: it rejects NaN along with non-positive values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bev_plot;
+pub mod bev_raster;
+pub mod camera_plot;
 pub mod canvas;
 mod color;
 mod error;
 pub mod grid;
+pub mod photo;
 mod png;
+mod render;
+pub mod render3d;
+pub mod synthetic;
+pub mod teacher;
 pub mod text;
 
 pub use bev_plot::{render_scene_bev, render_scene_bev_plot, BevExtent, BevLayout, BevPlot, BevPlotOptions, BevStyle};
+pub use camera_plot::{attention_overlay, draw_trajectory_on_camera, heat_color};
 pub use canvas::{Canvas, FillRule};
 pub use color::{score_color, Color};
 pub use error::RasterError;
 pub use grid::grid;
+pub use photo::{PhotoScene, PhotoStyle, Weather};
 pub use png::{encode_png, save_png};
+pub use render::{render_camera, render_cameras, CameraRenderer, CameraStyle, RAP_SIZE};
+pub use teacher::{TeacherScene, TeacherStyle};
 pub use text::{draw_text, text_size, wrap_text};

@@ -126,6 +126,38 @@ impl Camera {
         k[1][2] *= sy;
         Camera { width, height, intrinsics: k, ..self.clone() }
     }
+
+    /// The same camera for an image of `width` × `height` without changing the aspect of pixels: the
+    /// intrinsics are scaled uniformly by `width / self.width`, and the principal point moves by half of the
+    /// height difference, as if the scaled image were padded (or cropped) equally at top and bottom. This is how
+    /// RAP's 1920 × 1120 renders relate to NAVSIM's 1920 × 1080 cameras (cy 540 → 560).
+    pub fn fitted(&self, width: u32, height: u32) -> Camera {
+        let s = if self.width > 0 { width as f64 / self.width as f64 } else { 1.0 };
+        let mut k = self.intrinsics;
+        for row in k.iter_mut().take(2) {
+            for v in row.iter_mut() {
+                *v *= s;
+            }
+        }
+        k[1][2] += (height as f64 - self.height as f64 * s) / 2.0;
+        Camera { width, height, intrinsics: k, ..self.clone() }
+    }
+
+    /// The 3 × 4 projection matrix `P = K · [R | t]` from homogeneous ego-frame points to homogeneous pixels
+    /// (`[u·d, v·d, d] = P · [x, y, z, 1]`, `d` the depth along the optical axis), with `[R | t]` the ego →
+    /// sensor transform. [`Camera::project_ego_point`] is this followed by the division.
+    pub fn ego_to_pixel_matrix(&self) -> [[f64; 4]; 3] {
+        let e = self.sensor_to_ego.inverse();
+        let k = &self.intrinsics;
+        let mut p = [[0.0; 4]; 3];
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate().take(3) {
+                *v = (0..3).map(|m| k[i][m] * e.rotation[m][j]).sum();
+            }
+            row[3] = (0..3).map(|m| k[i][m] * e.translation[m]).sum();
+        }
+        p
+    }
 }
 
 /// NAVSIM's eight-camera rig at 1920 × 1080, with mounting positions and yaw angles like nuPlan's vehicle
@@ -166,5 +198,28 @@ mod tests {
         assert!(f0.project_ego_point([-10.0, 0.0, 0.0]).is_none());
         let b0 = &rig[7];
         assert!(b0.project_ego_point([-10.0, 0.0, 1.0]).is_some());
+    }
+
+    #[test]
+    fn projection_matrix_matches_projection_and_fitting_keeps_aspect() {
+        let f0 = &navsim_rig()[0];
+        let p = f0.ego_to_pixel_matrix();
+        for q in [[21.7, 0.0, 1.52], [12.0, 3.5, 0.0], [40.0, -7.0, 5.0]] {
+            let h: Vec<f64> = (0..3).map(|i| p[i][0] * q[0] + p[i][1] * q[1] + p[i][2] * q[2] + p[i][3]).collect();
+            let (u, v, d) = f0.project_ego_point(q).unwrap();
+            assert!((h[0] / h[2] - u).abs() < 1e-9 && (h[1] / h[2] - v).abs() < 1e-9 && (h[2] - d).abs() < 1e-9);
+        }
+        // RAP's 1920 x 1120 render of a 1920 x 1080 camera: same focal length, principal point 20 px lower.
+        let tall = f0.fitted(1920, 1120);
+        assert_eq!(tall.intrinsics[0][0], 1545.0);
+        assert_eq!(tall.intrinsics[1][1], 1545.0);
+        assert_eq!(tall.intrinsics[1][2], 560.0);
+        let (u0, v0, _) = f0.project_ego_point([30.0, 2.0, 0.0]).unwrap();
+        let (u1, v1, _) = tall.project_ego_point([30.0, 2.0, 0.0]).unwrap();
+        assert!((u1 - u0).abs() < 1e-9 && (v1 - v0 - 20.0).abs() < 1e-9);
+        // Half the width: every pixel coordinate halves (square pixels stay square).
+        let half = f0.fitted(960, 540);
+        let (u2, v2, _) = half.project_ego_point([30.0, 2.0, 0.0]).unwrap();
+        assert!((u2 - u0 / 2.0).abs() < 1e-9 && (v2 - v0 / 2.0).abs() < 1e-9);
     }
 }

@@ -1,10 +1,11 @@
-//! Frames and scenes, cut like NAVSIM's: 4 history frames at 2 Hz (−1.5 … 0 s) and future frames at 2 Hz.
+//! Frames and scenes, cut like NAVSIM's: 4 history frames at 2 Hz (−1.5 … 0 s) and future frames at 2 Hz
+//! (navtest: 10, t = 0.5 … 5.0 s, of which the trajectory is the first 8, t = 0.5 … 4.0 s).
 
 use crate::agent::Agent;
 use crate::camera::{Camera, CameraName};
 use crate::geom::{Point2, Pose2};
 use crate::map::MapId;
-use crate::trajectory::{Trajectory, TRAJECTORY_INTERVAL_S};
+use crate::trajectory::{Trajectory, TRAJECTORY_INTERVAL_S, TRAJECTORY_POSES};
 use crate::vehicle::PACIFICA;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -145,8 +146,10 @@ impl Situation {
 
 /// Number of history frames (t = −1.5, −1.0, −0.5, 0 s), NAVSIM's default.
 pub const NUM_HISTORY_FRAMES: usize = 4;
-/// Number of future frames (t = 0.5 … 4.0 s): the 8 poses of a trajectory.
-pub const NUM_FUTURE_FRAMES: usize = 8;
+/// Number of future frames of NAVSIM's navtest scenes (t = 0.5 … 5.0 s). The trajectory is the first
+/// [`TRAJECTORY_POSES`] (8) of them (4 s); the two further frames give the 5 s of agent futures (51 states at
+/// 10 Hz) that the v1 PDMS scorer needs. Scenes with only 8 future frames remain valid (v2 scoring only).
+pub const NUM_FUTURE_FRAMES: usize = 10;
 
 /// A scene: a window of frames around the current one, with the map name and camera calibration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -179,11 +182,13 @@ impl Scene {
     pub fn future_frames(&self) -> &[Frame] {
         &self.frames[self.num_history_frames.min(self.frames.len())..]
     }
-    /// The expert's future as an ego-local trajectory (NAVSIM's `get_future_trajectory`).
+    /// The expert's future as an ego-local trajectory (NAVSIM's `get_future_trajectory`): the first
+    /// [`TRAJECTORY_POSES`] (8) future poses, t = 0.5 … 4.0 s, however many future frames the scene has
+    /// (fewer only when the scene itself has fewer).
     pub fn future_trajectory(&self) -> Trajectory {
         let origin = self.current_frame().ego.pose;
         Trajectory::new(
-            self.future_frames().iter().map(|f| origin.relative(f.ego.pose)).collect(),
+            self.future_frames().iter().take(TRAJECTORY_POSES).map(|f| origin.relative(f.ego.pose)).collect(),
             TRAJECTORY_INTERVAL_S,
         )
     }

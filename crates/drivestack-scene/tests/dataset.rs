@@ -78,7 +78,7 @@ fn frame_token(log_id: u64, i: i64) -> String {
     format!("{:08x}{:08x}", log_id, i)
 }
 
-/// Scene `k` of a log: frames k … k+11 of a drive along x at `speed` m/s, with a car ahead and a pedestrian.
+/// Scene `k` of a log: frames k … k+13 (4 history + 10 future) of a drive along x at `speed` m/s, with a car ahead and a pedestrian.
 fn scene(log: &str, log_id: u64, map: &str, k: i64, speed: f64) -> Scene {
     let n = (NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES) as i64;
     let frames = (k..k + n)
@@ -190,9 +190,10 @@ fn round_trip_write_then_read() {
     assert_eq!(m.counts.scenes, 4);
     assert_eq!(m.counts.scenes_per_split["train"], 3);
     assert_eq!(m.counts.scenes_per_split["test"], 1);
-    assert_eq!(m.counts.frames, 48);
-    // log-0001 scenes 0, 4, 8 cover frames 0 … 19; log-0002 frames 0 … 11.
-    assert_eq!(m.counts.unique_frames, 20 + 12);
+    let n = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES;
+    assert_eq!(m.counts.frames, 4 * n);
+    // log-0001 scenes 0, 4, 8 cover frames 0 … 8 + n - 1; log-0002 frames 0 … n - 1.
+    assert_eq!(m.counts.unique_frames, (8 + n) + n);
     assert_eq!(m.counts.images, 1);
     assert_eq!(m.seed, Some(7));
     assert_eq!(m.generator["world"], "tiny");
@@ -502,7 +503,13 @@ fn writer_refuses_invalid_scenes_and_maps() {
     s.frames.pop();
     let msg = w.write_scene("train", &s).unwrap_err().to_string();
     assert!(msg.contains("differs from the current frame's token"), "{msg}");
-    assert!(msg.contains("field `scene.frames`: 11 frames, but num_history_frames + num_future_frames = 4 + 8 = 12"));
+    let (h, f) = (NUM_HISTORY_FRAMES, NUM_FUTURE_FRAMES);
+    let expected = format!(
+        "field `scene.frames`: {} frames, but num_history_frames + num_future_frames = {h} + {f} = {}",
+        h + f - 1,
+        h + f
+    );
+    assert!(msg.contains(&expected), "{msg}");
 
     let s = scene("log-0001", 1, "tiny", 0, 5.0);
     w.write_scene("train", &s).unwrap();
@@ -532,7 +539,8 @@ fn stats_count_splits_commands_speeds_and_agents() {
     let dir = tmp.path().join("ds");
     write_example(&dir, &[0, 1, 2, 3]);
     let st = stats(&dir).unwrap();
-    assert_eq!((st.logs, st.scenes, st.maps, st.frames, st.images), (2, 4, 1, 48, 1));
+    let n = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES;
+    assert_eq!((st.logs, st.scenes, st.maps, st.frames, st.images), (2, 4, 1, 4 * n, 1));
     assert_eq!(st.logs_per_split["train"], 1);
     assert_eq!(st.scenes_per_split["train"], 3);
     assert_eq!(st.scenes_per_split["test"], 1);
@@ -548,7 +556,7 @@ fn stats_count_splits_commands_speeds_and_agents() {
     assert_eq!(st.agents_per_scene["vehicle"].mean, 1.0);
     assert_eq!(st.agents_per_scene["all"].max, 2);
     assert_eq!(st.agents_per_scene["bicycle"].max, 0);
-    assert!((st.mean_scene_duration_s - 5.5).abs() < 1e-12, "11 intervals of 0.5 s");
+    assert!((st.mean_scene_duration_s - 0.5 * (n - 1) as f64).abs() < 1e-12, "n - 1 intervals of 0.5 s");
     let text = st.to_string();
     assert!(text.contains("2 logs, 4 scenes, 1 maps"), "{text}");
     assert!(text.lines().any(|l| l.starts_with("≥ 20") && l.contains(" 1 ")), "{text}");
@@ -599,4 +607,28 @@ fn reader_and_writer_can_be_shared_across_threads() {
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
     assert_eq!(loaded, scenes.into_iter().map(|(_, s)| s).collect::<Vec<_>>());
+}
+
+#[test]
+fn scenes_with_eight_or_ten_future_frames_validate_and_give_eight_trajectory_poses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let w = DatasetWriter::create(tmp.path().join("ds"), serde_json::Value::Null, None, false).unwrap();
+    // The default cut (navtest): 10 future frames, of which the trajectory is the first 8 (4 s).
+    let s = scene("log-0001", 1, "tiny", 0, 5.0);
+    assert_eq!((s.num_future_frames, s.frames.len()), (10, 14));
+    let t = s.future_trajectory();
+    assert_eq!(t.poses.len(), drivestack_scene::trajectory::TRAJECTORY_POSES);
+    assert!((t.poses[7].x - 5.0 * 4.0).abs() < 1e-9, "pose 8 is t = 4.0 s, not 5.0 s: {:?}", t.poses[7]);
+    w.write_scene("train", &s).unwrap();
+    // An 8-future-frame cut of the same log is valid too: the count is checked against the scene's own numbers.
+    let mut short = scene("log-0001", 1, "tiny", 1, 5.0);
+    short.frames.truncate(NUM_HISTORY_FRAMES + 8);
+    short.num_future_frames = 8;
+    assert_eq!(short.future_trajectory().poses.len(), 8);
+    w.write_scene("train", &short).unwrap();
+    // Claiming 8 future frames while holding 10 is refused.
+    let mut wrong = scene("log-0001", 1, "tiny", 2, 5.0);
+    wrong.num_future_frames = 8;
+    let msg = w.write_scene("train", &wrong).unwrap_err().to_string();
+    assert!(msg.contains("14 frames, but num_history_frames + num_future_frames = 4 + 8 = 12"), "{msg}");
 }

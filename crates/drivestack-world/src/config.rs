@@ -5,6 +5,8 @@
 //! warmup_s = 20.0         # seconds simulated before the first frame, so traffic is populated
 //! maps = 4                # distinct maps; log i drives on map i % maps
 //! stride = 1              # frames between consecutive scenes
+//! num_future_frames = 10  # future frames per scene (NAVSIM navtest: 10 = 5 s; 8 = the 4 s trajectory only)
+//! expert = "pdm-closed"   # who drives the ego: "pdm-closed" or "rule-based"
 //!
 //! [traffic]
 //! vehicles = 50
@@ -51,10 +53,37 @@ pub struct WorldConfig {
     pub route_min_intersections: usize,
     /// Maximum number of intersections the ego's route crosses (default 3).
     pub route_max_intersections: usize,
+    /// Future frames (at 2 Hz) per scene (default 10, NAVSIM's navtest cut: t = 0.5 … 5.0 s, which gives the v1
+    /// scorer its 5 s of agent futures); the expert trajectory is always the first 8 (4 s). Allowed 8..=20; 8 cuts
+    /// the shorter 4 s scenes (v2 scoring only).
+    pub num_future_frames: usize,
+    /// Who drives the ego (default "pdm-closed"): "pdm-closed" (PDM-Closed replanning at 10 Hz within the
+    /// rule-based layer's stop/go decisions, see `PdmClosedExpert`) or "rule-based" (`RuleBasedExpert` alone).
+    pub expert: ExpertKind,
     /// The road-network generator's settings.
     pub map: MapConfig,
     pub traffic: TrafficConfig,
     pub split: SplitConfig,
+}
+
+/// The ego's driver (the config key `expert`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExpertKind {
+    /// `PdmClosedExpert`: PDM-Closed plans, the rule-based layer decides where to stop and guards the step.
+    PdmClosed,
+    /// `RuleBasedExpert`: IDM and rules only.
+    RuleBased,
+}
+
+impl ExpertKind {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExpertKind::PdmClosed => "pdm-closed",
+            ExpertKind::RuleBased => "rule-based",
+        }
+    }
 }
 
 /// Numbers of traffic participants per map.
@@ -96,6 +125,8 @@ impl Default for WorldConfig {
             agent_radius_m: 70.0,
             route_min_intersections: 1,
             route_max_intersections: 3,
+            num_future_frames: drivestack_scene::scene::NUM_FUTURE_FRAMES,
+            expert: ExpertKind::PdmClosed,
             map: MapConfig::default(),
             traffic: TrafficConfig::default(),
             split: SplitConfig::default(),
@@ -134,10 +165,16 @@ impl WorldConfig {
 
     /// Checks every value's range; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let scene_s =
-            0.5 * (drivestack_scene::scene::NUM_HISTORY_FRAMES + drivestack_scene::scene::NUM_FUTURE_FRAMES) as f64;
+        if !(drivestack_scene::trajectory::TRAJECTORY_POSES..=20).contains(&self.num_future_frames) {
+            return Err(invalid("num_future_frames", self.num_future_frames, "must lie in [8, 20]"));
+        }
+        let scene_s = 0.5 * (drivestack_scene::scene::NUM_HISTORY_FRAMES + self.num_future_frames) as f64;
         if !(self.log_duration_s.is_finite() && self.log_duration_s >= scene_s && self.log_duration_s <= 3600.0) {
-            return Err(invalid("log_duration_s", self.log_duration_s, "must lie in [6, 3600] seconds"));
+            return Err(invalid(
+                "log_duration_s",
+                self.log_duration_s,
+                "must lie in [one scene (history + future frames at 0.5 s), 3600] seconds",
+            ));
         }
         if !(self.warmup_s.is_finite() && (0.0..=600.0).contains(&self.warmup_s)) {
             return Err(invalid("warmup_s", self.warmup_s, "must lie in [0, 600] seconds"));
@@ -226,5 +263,21 @@ mod tests {
         assert!(err.to_string().contains("lane_width"), "{err}");
         let err = WorldConfig::from_toml("route_min_intersections = 3\nroute_max_intersections = 2\n").expect_err("x");
         assert!(err.to_string().contains("route_max_intersections"), "{err}");
+        let err = WorldConfig::from_toml("num_future_frames = 7\n").expect_err("invalid");
+        assert!(err.to_string().contains("num_future_frames"), "{err}");
+        // 10 future + 4 history frames need 7 s; 6 s is enough for the 8-frame cut.
+        let err = WorldConfig::from_toml("log_duration_s = 6.0\n").expect_err("invalid");
+        assert!(err.to_string().contains("log_duration_s"), "{err}");
+        WorldConfig::from_toml("log_duration_s = 6.0\nnum_future_frames = 8\n").expect("valid");
+        assert!(WorldConfig::from_toml("expert = \"human\"\n").is_err());
+    }
+
+    #[test]
+    fn expert_and_horizon_defaults_follow_navtest() {
+        let cfg = WorldConfig::default();
+        assert_eq!((cfg.num_future_frames, cfg.expert), (10, ExpertKind::PdmClosed));
+        let cfg = WorldConfig::from_toml("expert = \"rule-based\"\nnum_future_frames = 8\n").expect("valid");
+        assert_eq!((cfg.num_future_frames, cfg.expert), (8, ExpertKind::RuleBased));
+        assert!(cfg.to_toml().contains("expert = \"rule-based\""));
     }
 }

@@ -5,7 +5,7 @@
 //! The world only ever calls the trait, so another expert (the scorer's PDM-Closed) can take the wheel without
 //! touching the world.
 
-use crate::motion::{lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Idm, EGO_ID};
+use crate::motion::{lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID};
 use crate::simmap::{off_tracking, path_pose, project, SimMap};
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -77,7 +77,7 @@ const COMFORT_DECEL: f64 = 3.0;
 const MAX_DECEL: f64 = 8.0;
 const MAX_ACCEL: f64 = 2.0;
 /// The ego's front bumper stops this far before a stop point.
-const STOP_MARGIN: f64 = 1.0;
+pub(crate) const STOP_MARGIN: f64 = 1.0;
 
 impl RuleBasedExpert {
     /// `speed_factor` (clamped to [0.8, 1]) scales the speed limit it drives at.
@@ -202,13 +202,87 @@ fn needed_lane(map: &SimMap, lane: MapId, connectors: &[MapId]) -> Option<MapId>
         .map(|o| o.id)
 }
 
-impl EgoDriver for RuleBasedExpert {
-    fn step(&mut self, view: &WorldView<'_>, dt: f64) -> EgoState {
+/// What the rule-based layer decides at one step, before it moves: the nearest obstacle in its corridor, where
+/// it must stop, and how fast it may drive. [`RuleBasedExpert`] drives by it with IDM; [`crate::PdmClosedExpert`]
+/// turns the stop into a virtual red light for PDM-Closed and guards PDM-Closed's step with it.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Decision {
+    /// Nearest body in the corridor ahead.
+    pub hit: Option<Hit>,
+    /// Distance from the front bumper to the stop point ([`STOP_MARGIN`] before the entry of `stop_connector`).
+    pub stop: Option<f64>,
+    /// The first connector ahead when the ego must stop before it (red, a yellow it cannot clear, a conflicting
+    /// connector held by another vehicle, or pedestrians on its crosswalks).
+    pub stop_connector: Option<MapId>,
+    /// Connectors of the path ahead (within 90 m of the front) whose light is red now.
+    pub red_ahead: Vec<MapId>,
+    /// Upper bound on the acceleration from the curves ahead (m/s², infinite when none).
+    pub a_curve: f64,
+    /// Desired speed on the current piece (m/s).
+    pub v0: f64,
+}
+
+impl RuleBasedExpert {
+    /// Whether the first step has been taken (the path is set up).
+    pub(crate) fn initialized(&self) -> bool {
+        self.initialized
+    }
+
+    /// The pieces ahead and the rear axle's station and lateral offset on the first one.
+    pub(crate) fn path(&self) -> (&[MapId], f64, f64) {
+        (&self.path, self.s, self.lat)
+    }
+
+    /// The lane change under way: (lateral offset at its start, seconds elapsed, duration).
+    pub(crate) fn lane_change(&self) -> Option<(f64, f64, f64)> {
+        self.lc.map(|l| (l.lat0, l.elapsed, l.duration))
+    }
+
+    /// The speed-limit fraction it drives at.
+    pub(crate) fn speed_factor(&self) -> f64 {
+        self.speed_factor
+    }
+
+    /// First step: the lane of the route's first block nearest to the ego.
+    pub(crate) fn start(&mut self, view: &WorldView<'_>) {
         if !self.initialized {
             self.init(view);
         }
+    }
+
+    /// Follows an ego that another planner moved: re-projects the rear axle onto the path (dropping pieces it
+    /// has left), takes over its speed and acceleration, and advances the lane change under way by `dt`.
+    pub(crate) fn sync(&mut self, view: &WorldView<'_>, dt: f64) {
+        let map = view.map;
+        let p = view.ego.pose.position();
+        self.v = view.ego.speed;
+        self.a = view.ego.acceleration;
+        for k in 0..self.path.len().min(4) {
+            let q = project(map.p(self.path[k]), p);
+            if q.station <= map.p(self.path[k]).length || k + 1 == self.path.len() {
+                for done in self.path.drain(..k) {
+                    if self.forced == Some(done) {
+                        self.forced = None;
+                    }
+                }
+                self.s = q.station;
+                self.lat = q.lateral;
+                break;
+            }
+        }
+        if let Some(lc) = &mut self.lc {
+            lc.elapsed += dt;
+            if lc.elapsed >= lc.duration {
+                self.lc = None;
+            }
+        }
+    }
+
+    /// Re-plans the path, starts lane changes (or leaves the route when one cannot be made in time) and finds
+    /// the obstacle, stop and curve limits ahead. `None` when it has no path.
+    pub(crate) fn decide(&mut self, view: &WorldView<'_>) -> Option<Decision> {
         if self.path.is_empty() {
-            return EgoState { pose: view.ego.pose, speed: 0.0, acceleration: 0.0 };
+            return None;
         }
         let map = view.map;
         let v = self.v;
@@ -327,6 +401,36 @@ impl EgoDriver for RuleBasedExpert {
             }
             off += p.length;
         }
+        let mut red_ahead = Vec::new();
+        let mut offset = 0.0;
+        for (k, id) in self.path.iter().enumerate() {
+            let p = map.p(*id);
+            let d = offset - front;
+            if d > 90.0 {
+                break;
+            }
+            if k > 0 && p.is_connector && d > -0.05 && map.light(*id, view.t) == Some(LightState::Red) {
+                red_ahead.push(*id);
+            }
+            offset += p.length;
+        }
+        let stop_connector = stop.and_then(|_| {
+            let mut offset = 0.0;
+            self.path.iter().enumerate().find_map(|(k, id)| {
+                let p = map.p(*id);
+                let d = offset - front;
+                offset += p.length;
+                (k > 0 && p.is_connector && d > -0.05).then_some(*id)
+            })
+        });
+        Some(Decision { hit, stop, stop_connector, red_ahead, a_curve, v0 })
+    }
+
+    /// Moves the ego one step by IDM under a [`Decision`]: the rule-based expert's own motion.
+    pub(crate) fn integrate(&mut self, view: &WorldView<'_>, dt: f64, d: &Decision) -> EgoState {
+        let map = view.map;
+        let v = self.v;
+        let (hit, stop, a_curve, v0) = (d.hit, d.stop, d.a_curve, d.v0);
         let leader = match (hit, stop) {
             (Some(h), Some(s)) if s < h.gap => Some((s.max(0.0), 0.0)),
             (Some(h), _) => Some((h.gap, h.speed)),
@@ -381,5 +485,15 @@ impl EgoDriver for RuleBasedExpert {
         let mut pose = path_pose(map, &self.path, self.s, self.lat);
         pose.heading = drivestack_scene::geom::normalize_angle(pose.heading + (lat_rate / v_new.max(2.0)).atan());
         EgoState { pose, speed: v_new, acceleration: a_out }
+    }
+}
+
+impl EgoDriver for RuleBasedExpert {
+    fn step(&mut self, view: &WorldView<'_>, dt: f64) -> EgoState {
+        self.start(view);
+        match self.decide(view) {
+            Some(d) => self.integrate(view, dt, &d),
+            None => EgoState { pose: view.ego.pose, speed: 0.0, acceleration: 0.0 },
+        }
     }
 }

@@ -352,7 +352,7 @@ pub fn simulate_log(
         }
         sim.step();
     }
-    let scenes = cut_scenes(&frames, &infos, &lname, &mname, cfg.stride);
+    let scenes = cut_scenes(&frames, &infos, &lname, &mname, cfg.stride, cfg.num_future_frames);
     Ok(GeneratedLog {
         log_name: lname,
         map_name: mname,

@@ -9,7 +9,8 @@
 //!   parked cars, cones, barriers and signs;
 //! - the ego, driven through the [`EgoDriver`] trait (first implementation: [`RuleBasedExpert`]) along a route
 //!   over 1–3 intersections;
-//! - 2 Hz frames cut into NAVSIM scenes (4 history frames, 8 future frames), with driving commands, situation
+//! - 2 Hz frames cut into NAVSIM scenes (4 history frames, 10 future frames as in navtest, of which the
+//!   trajectory is the first 8; `num_future_frames = 8` cuts 4 s scenes), with driving commands, situation
 //!   tags and the camera rig, split by log into train / val / test.
 //!
 //! Entry points: [`generate_world`] (rayon over logs) and [`generate_log`]; [`summarize`] for statistics;
@@ -50,7 +51,7 @@ pub mod simmap;
 pub mod stats;
 mod traffic;
 
-pub use config::{ConfigError, SplitConfig, TrafficConfig, WorldConfig};
+pub use config::{ConfigError, ExpertKind, SplitConfig, TrafficConfig, WorldConfig};
 pub use ego::{EgoDriver, EgoState, RuleBasedExpert, WorldView};
 pub use generate::{generate_log, generate_world, log_name, map_name, GeneratedLog, Splits, World, WorldError};
 pub use motion::{Body, EGO_ID};

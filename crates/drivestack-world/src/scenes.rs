@@ -7,7 +7,7 @@ use crate::sim::Sim;
 use crate::simmap::{coarse_to_fine, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::DrivableKind;
-use drivestack_scene::scene::{NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES};
+use drivestack_scene::scene::NUM_HISTORY_FRAMES;
 use drivestack_scene::{
     navsim_rig, Agent, AgentKind, DrivingCommand, EgoStatus, Frame, LightState, MapId, Point2, Polyline, Pose2, Scene,
     Situation, TrafficLightStatus, PACIFICA,
@@ -204,10 +204,10 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
     (frame, info)
 }
 
-/// The situations of the scene whose current frame is `cur`.
-fn situations(infos: &[FrameInfo], cur: usize) -> Vec<Situation> {
+/// The situations of the scene whose current frame is `cur` and whose last future frame is `cur + future`.
+fn situations(infos: &[FrameInfo], cur: usize, future: usize) -> Vec<Situation> {
     let lo = cur + 1 - NUM_HISTORY_FRAMES;
-    let hi = cur + NUM_FUTURE_FRAMES;
+    let hi = cur + future;
     let now = &infos[cur];
     let mut out = BTreeSet::new();
     if now.following {
@@ -235,32 +235,33 @@ fn situations(infos: &[FrameInfo], cur: usize) -> Vec<Situation> {
     out.into_iter().collect()
 }
 
-/// Sliding windows of 4 history and 8 future frames, every `stride` frames.
+/// Sliding windows of 4 history and `future` future frames (NAVSIM's navtest: 10), every `stride` frames.
 pub(crate) fn cut_scenes(
     frames: &[Frame],
     infos: &[FrameInfo],
     log_name: &str,
     map_name: &str,
     stride: usize,
+    future: usize,
 ) -> Vec<Scene> {
-    let need = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES;
+    let need = NUM_HISTORY_FRAMES + future;
     if frames.len() < need {
         return Vec::new();
     }
     let cameras = navsim_rig();
     let mut out = Vec::new();
     let mut cur = NUM_HISTORY_FRAMES - 1;
-    while cur + NUM_FUTURE_FRAMES < frames.len() {
-        let window = frames[cur + 1 - NUM_HISTORY_FRAMES..=cur + NUM_FUTURE_FRAMES].to_vec();
+    while cur + future < frames.len() {
+        let window = frames[cur + 1 - NUM_HISTORY_FRAMES..=cur + future].to_vec();
         out.push(Scene {
             token: frames[cur].token.clone(),
             log_name: log_name.to_string(),
             map_name: map_name.to_string(),
             num_history_frames: NUM_HISTORY_FRAMES,
-            num_future_frames: NUM_FUTURE_FRAMES,
+            num_future_frames: future,
             frames: window,
             cameras: cameras.clone(),
-            situations: situations(infos, cur),
+            situations: situations(infos, cur, future),
         });
         cur += stride.max(1);
     }

@@ -101,6 +101,46 @@ pub enum RenderCommand {
     /// A bird's-eye view of one scene: map layers, agents with headings, lights, ego history and expert future,
     /// with a legend.
     Bev(RenderBevArgs),
+    /// A camera image of one scene: RAP's teacher render, a photo-style image, or the BEV semantic raster.
+    Camera(RenderCameraArgs),
+}
+
+/// What `render camera` draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraRenderStyle {
+    /// RAP's rasterized twin (black background, flat colours, depth fade).
+    Teacher,
+    /// A photo-like image (textures, shading, seeded time of day and weather).
+    Photo,
+    /// The BEV semantic raster (±32 m, 0.25 m/px), channels as colours.
+    BevRaster,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderCameraArgs {
+    /// Dataset directory.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Scene token.
+    #[arg(long)]
+    pub scene: String,
+    #[arg(long, value_enum, default_value_t = CameraRenderStyle::Teacher)]
+    pub style: CameraRenderStyle,
+    /// Camera name (CAM_F0, CAM_L0, …, CAM_B0).
+    #[arg(long, default_value = "CAM_F0")]
+    pub camera: String,
+    /// Image width in pixels (default 1920).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height in pixels (default 1120).
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// Seed of the photo style's look.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output PNG file.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -126,6 +166,9 @@ pub struct RenderBevArgs {
 pub enum BenchCommand {
     /// Generation speed: seconds to generate 1,000 scenes without images (bench `generate_1000_scenes`).
     Generate(BenchGenerateArgs),
+    /// Teacher rendering speed: milliseconds per frame of 3 cameras at 1920 x 1120 on a dense synthetic scene
+    /// (bench `render_teacher_3cam_1920x1120`).
+    Render(BenchRenderArgs),
     /// Scorer speed: `score_batch_256` (proposals/s) and `score_single_human_filter` (ms).
     Score(BenchScoreArgs),
 }
@@ -214,6 +257,16 @@ pub struct ScoreArgs {
 pub struct BenchScoreArgs {
     /// Measured runs (after one warm-up run).
     #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchRenderArgs {
+    /// Measured runs (after three warm-up runs).
+    #[arg(long, default_value_t = 30)]
     pub runs: usize,
     /// One JSON object per measurement.
     #[arg(long)]

@@ -15,7 +15,7 @@ pub use stroke::dash_pieces;
 
 use crate::color::Color;
 use drivestack_scene::Point2;
-use fill::{fill_rings, FillScratch};
+pub(crate) use fill::{fill_rings, FillScratch};
 use image::{Rgb, RgbImage};
 
 /// A drawing surface that owns its image.

@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod demo;
 pub mod generate;
 pub mod render;
+pub mod render_camera;
 pub mod score;
 pub mod tokenizer;
 
@@ -20,6 +21,8 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Dataset(DatasetCommand::Check { dir, json }) => dataset::check(&dir, json),
         Command::Dataset(DatasetCommand::Stats { dir, json }) => dataset::stats(&dir, json),
         Command::Render(RenderCommand::Bev(a)) => render::bev(&a),
+        Command::Render(RenderCommand::Camera(a)) => render_camera::camera(&a),
+        Command::Bench(BenchCommand::Render(a)) => render_camera::bench(&a),
         Command::Bench(BenchCommand::Generate(a)) => bench::generate(&a),
         Command::Bench(BenchCommand::Score(a)) => score::bench(&a),
         Command::Score(a) => score::run(&a),

@@ -116,7 +116,8 @@ fn fit_cmd(a: &FitArgs) -> Result<ExitCode> {
     let (codebook, report) = fit(&trajs, &cfg).context("fitting the codebook")?;
     let train = reconstruction_stats(&codebook, &trajs)?;
     let m = ds.manifest();
-    let data = serde_json::json!({ "dataset_seed": m.seed, "scenes": trajs.len(), "generator": m.generator.get("generator") });
+    let data =
+        serde_json::json!({ "dataset_seed": m.seed, "scenes": trajs.len(), "generator": m.generator.get("generator") });
     let vocabulary = Vocabulary {
         base: a.base_vocab,
         end_id: a.end_id,
@@ -258,7 +259,8 @@ fn pdms(ds: &Dataset, split: &str, cb: &Codebook) -> Result<PdmsSummary> {
     }
     let score_one = |token: &String| -> Result<(f64, f64), String> {
         let scene: Scene = ds.scene(token).map_err(|e| e.to_string())?;
-        let map = maps.get(&scene.map_name).ok_or_else(|| format!("scene {token}: unknown map {:?}", scene.map_name))?;
+        let map =
+            maps.get(&scene.map_name).ok_or_else(|| format!("scene {token}: unknown map {:?}", scene.map_name))?;
         let cache = MetricCache::from_scene(&scene, map).map_err(|e| format!("scene {token}: metric cache: {e}"))?;
         let prepared = PreparedCache::new(&cache).map_err(|e| format!("scene {token}: {e}"))?;
         let expert = scene.future_trajectory();
