@@ -3,6 +3,10 @@
 //! [`bench_cache`] is a metric cache with a real-sized map (a 400 m four-lane road with an intersection, on the
 //! reference scenarios' layout), 40 moving agents and a red light; [`bench_proposals`] gives N distinct
 //! plausible trajectories (speed and lateral-offset variations) to score against it in one batch.
+//!
+//! The proposals keep heading 0 at every pose, so all their reference headings have `cos² + sin² = 1` exactly
+//! and the LQR's velocity fit reuses one shared factorisation (see [`crate::lqr`]); curved plans factorise
+//! that matrix per proposal and cost about 10–15 % more per proposal (`examples/profile_batch.rs` times both).
 
 use crate::cache::{
     AgentTrack, AgentType, EgoState, HistoryState, MapObject, MapObjectType, MetricCache, RedState, TrafficLight,

@@ -1,7 +1,7 @@
 //! Comfort (v1 C, v2 HC; PDMS.md §4.9) and two-frame extended comfort (v2 EC; §4.10), after navsim's
 //! `pdm_comfort_metrics.py`.
 
-use crate::savgol::{np_mean, phase_unwrap, round8, Savgol};
+use crate::savgol::{hypot, np_mean, phase_unwrap, round8, Savgol};
 use crate::state::{idx, State, DT};
 use drivestack_scene::PACIFICA;
 use std::collections::BTreeMap;
@@ -70,7 +70,7 @@ pub fn comfort_checks(states: &[State]) -> [bool; 6] {
         states.iter().map(|s| s[idx::AX] + d * s[idx::YAW_RATE] * s[idx::YAW_RATE] + d * s[idx::YAW_ACCEL]).collect();
     let lon_accel: Vec<f64> = p.accel.apply(&ax_c).into_iter().map(round8).collect();
     let lat_accel: Vec<f64> = p.accel.apply(&col(states, idx::AY)).into_iter().map(round8).collect();
-    let mag: Vec<f64> = states.iter().map(|s| s[idx::AX].hypot(s[idx::AY])).collect();
+    let mag: Vec<f64> = states.iter().map(|s| hypot(s[idx::AX], s[idx::AY])).collect();
     let mag_accel: Vec<f64> = p.accel.apply(&mag).into_iter().map(round8).collect();
     let jerk_mag: Vec<f64> = p.jerk.apply(&mag_accel).into_iter().map(round8).collect();
     let lon_jerk: Vec<f64> = p.jerk.apply(&lon_accel).into_iter().map(round8).collect();
@@ -103,7 +103,7 @@ pub fn comfort_checks_v1(states: &[State]) -> [bool; 6] {
     let r8 = |v: Vec<f64>| -> Vec<f64> { v.into_iter().map(round8).collect() };
     let lon_accel = r8(p.accel_full.apply(&ax));
     let lat_accel = r8(p.accel_full.apply(&ay));
-    let mag: Vec<f64> = states.iter().map(|s| s[idx::AX].hypot(s[idx::AY])).collect();
+    let mag: Vec<f64> = states.iter().map(|s| hypot(s[idx::AX], s[idx::AY])).collect();
     let jerk_mag = r8(p.jerk_full.apply(&r8(p.accel.apply(&mag))));
     let lon_jerk = r8(p.jerk_full.apply(&r8(p.accel.apply(&ax))));
     let heading = phase_unwrap(&col(states, idx::HEADING));
@@ -177,7 +177,7 @@ pub fn extended_comfort(cur: &[State], prev: &[State], gap_us: i64) -> Option<Ec
 /// (polyorder 2, unlike HC's 3).
 fn ec_features(states: &[State]) -> [Vec<f64>; 4] {
     let p = plans(states.len());
-    let mag: Vec<f64> = states.iter().map(|s| s[idx::AX].hypot(s[idx::AY])).collect();
+    let mag: Vec<f64> = states.iter().map(|s| hypot(s[idx::AX], s[idx::AY])).collect();
     let acc: Vec<f64> = p.accel.apply(&mag).into_iter().map(round8).collect();
     let jerk: Vec<f64> = p.jerk.apply(&acc).into_iter().map(round8).collect();
     let heading = phase_unwrap(&col(states, idx::HEADING));

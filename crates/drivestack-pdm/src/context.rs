@@ -1,7 +1,9 @@
 //! Shared preprocessing of one metric cache (built once, used by every proposal): the drivable map as an
 //! R-tree (PDMS.md §4.1) and the per-step observation of agent boxes and red-light polygons.
 
+use crate::box_shape::{corner_bounds, BoxShape};
 use crate::cache::{AgentType, MapObjectType, MetricCache};
+use crate::prepared_polygon::PreparedPolygon;
 use crate::state::State;
 use drivestack_scene::geom::{OrientedBox, Point2, Polygon, PolygonIndex, Pose2};
 use drivestack_scene::PACIFICA;
@@ -34,6 +36,8 @@ pub fn map_polygon(m: &crate::cache::MapObject) -> Polygon {
 #[derive(Debug, Clone)]
 pub struct DrivableMap {
     index: PolygonIndex<u32>,
+    /// The polygons again, by key, prepared for point queries.
+    prepared: Vec<PreparedPolygon>,
     kinds: Vec<MapObjectType>,
     on_route: Vec<bool>,
 }
@@ -46,9 +50,11 @@ impl DrivableMap {
     /// The map of `objects` with the lanes of `route_lane_ids` on route.
     pub fn from_parts(objects: &[crate::cache::MapObject], route_lane_ids: &[String]) -> Self {
         let route: BTreeSet<&str> = route_lane_ids.iter().map(String::as_str).collect();
-        let items = objects.iter().enumerate().map(|(i, m)| (i as u32, map_polygon(m)));
+        let polygons: Vec<Polygon> = objects.iter().map(map_polygon).collect();
+        let prepared = polygons.iter().map(PreparedPolygon::new).collect();
         Self {
-            index: PolygonIndex::new(items),
+            index: PolygonIndex::new(polygons.into_iter().enumerate().map(|(i, p)| (i as u32, p))),
+            prepared,
             kinds: objects.iter().map(|m| m.kind).collect(),
             on_route: objects.iter().map(|m| m.kind.is_lane() && route.contains(m.token.as_str())).collect(),
         }
@@ -56,62 +62,70 @@ impl DrivableMap {
 
     /// Whether `p` lies strictly inside an INTERSECTION polygon (`is_in_layer`, predicate "within").
     pub fn in_intersection(&self, p: Point2) -> bool {
-        self.index.containing(p).any(|o| self.kinds[o.key as usize] == MapObjectType::Intersection)
+        self.index.in_bounds(p, p).any(|o| {
+            let k = o.key as usize;
+            self.kinds[k] == MapObjectType::Intersection && self.prepared[k].contains(p)
+        })
     }
 
     /// Ego areas of one footprint (§4.2) plus the centre- and rear-axle-in-intersection flags. The map is
     /// queried once with the footprint's bounds (every tested point lies inside them), then each point is
-    /// tested against those candidates only.
+    /// tested against those candidates only, in one pass (every flag is an order-independent any / all).
     pub fn ego_area(&self, corners: &[Point2; 4], center: Point2, rear_axle: Point2) -> EgoArea {
-        const MAX_CANDIDATES: usize = 32;
         let mut lo = corners[0];
         let mut hi = corners[0];
         for p in &corners[1..] {
             lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
             hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
         }
-        let mut cands: Vec<(u32, &Polygon)> = Vec::with_capacity(MAX_CANDIDATES);
-        for o in self.index.in_bounds(lo, hi) {
-            cands.push((o.key, &o.polygon));
-        }
         let mut multiple_lane_keys = 0usize;
         let mut some_lane_has_all = false;
         let mut corner_drivable = [false; 4];
-        for &(key, poly) in &cands {
-            let kind = self.kinds[key as usize];
-            if !(kind.is_lane() || kind.is_drivable()) {
-                continue;
-            }
-            let mut mask = 0u8;
-            for (c, &p) in corners.iter().enumerate() {
-                if poly.contains(p) {
-                    mask |= 1 << c;
-                    corner_drivable[c] |= kind.is_drivable();
+        let mut oncoming = true;
+        let mut center_in_intersection = false;
+        let mut rear_axle_in_intersection = false;
+        for o in self.index.in_bounds(lo, hi) {
+            let k = o.key as usize;
+            let kind = self.kinds[k];
+            let poly = &self.prepared[k];
+            // Tests whose outcome can no longer change a flag are skipped: once one lane holds all four corners
+            // "multiple lanes" is false whatever the other lanes hold, and a corner found on a drivable polygon
+            // stays drivable. (Lane kinds are never drivable kinds.)
+            if kind.is_lane() {
+                if !some_lane_has_all {
+                    let mut mask = 0u8;
+                    for (c, &p) in corners.iter().enumerate() {
+                        if poly.contains(p) {
+                            mask |= 1 << c;
+                        }
+                    }
+                    if mask != 0 {
+                        multiple_lane_keys += 1;
+                        some_lane_has_all |= mask == 0b1111;
+                    }
+                }
+            } else if kind.is_drivable() {
+                for (c, &p) in corners.iter().enumerate() {
+                    if !corner_drivable[c] && poly.contains(p) {
+                        corner_drivable[c] = true;
+                    }
                 }
             }
-            if kind.is_lane() && mask != 0 {
-                multiple_lane_keys += 1;
-                some_lane_has_all |= mask == 0b1111;
+            if self.on_route[k] && oncoming && poly.contains(center) {
+                oncoming = false;
+            }
+            if kind == MapObjectType::Intersection {
+                center_in_intersection |= poly.contains(center);
+                rear_axle_in_intersection |= poly.contains(rear_axle);
             }
         }
-        let mut area = EgoArea {
+        EgoArea {
             multiple_lanes: multiple_lane_keys > 1 && !some_lane_has_all,
             non_drivable: corner_drivable.iter().any(|&d| !d),
-            oncoming: true,
-            center_in_intersection: false,
-            rear_axle_in_intersection: false,
-        };
-        for &(key, poly) in &cands {
-            let k = key as usize;
-            if self.on_route[k] && area.oncoming && poly.contains(center) {
-                area.oncoming = false;
-            }
-            if self.kinds[k] == MapObjectType::Intersection {
-                area.center_in_intersection |= poly.contains(center);
-                area.rear_axle_in_intersection |= poly.contains(rear_axle);
-            }
+            oncoming,
+            center_in_intersection,
+            rear_axle_in_intersection,
         }
-        area
     }
 }
 
@@ -134,6 +148,10 @@ pub struct ObsObject {
     pub polygon: Polygon,
     /// The agent's box (None for a red light).
     pub bbox: Option<OrientedBox>,
+    /// The box's corners and axes (None for a red light).
+    shape: Option<BoxShape>,
+    /// A red light's polygon prepared for point queries (None for a box).
+    prepared: Option<Box<PreparedPolygon>>,
     lo: Point2,
     hi: Point2,
 }
@@ -141,13 +159,15 @@ pub struct ObsObject {
 impl ObsObject {
     /// An agent box of track `track`.
     pub fn agent(track: u32, bbox: OrientedBox) -> Self {
-        let (lo, hi) = box_bounds(&bbox);
-        Self { track, polygon: bbox.polygon(), bbox: Some(bbox), lo, hi }
+        let shape = BoxShape::new(&bbox);
+        let polygon = Polygon::new(shape.corners.to_vec());
+        Self { track, polygon, bbox: Some(bbox), shape: Some(shape), prepared: None, lo: shape.lo, hi: shape.hi }
     }
     /// A red-light polygon.
     pub fn red_light(polygon: Polygon) -> Self {
         let (lo, hi) = polygon.bounds();
-        Self { track: u32::MAX, polygon, bbox: None, lo, hi }
+        let prepared = Some(Box::new(PreparedPolygon::new(&polygon)));
+        Self { track: u32::MAX, polygon, bbox: None, shape: None, prepared, lo, hi }
     }
     pub fn is_red_light(&self) -> bool {
         self.track == u32::MAX
@@ -161,12 +181,23 @@ impl ObsObject {
     }
     /// shapely `intersects` with an ego footprint box (touching counts).
     pub fn intersects(&self, ego: &OrientedBox, ego_lo: Point2, ego_hi: Point2) -> bool {
-        if ego_hi.x < self.lo.x || self.hi.x < ego_lo.x || ego_hi.y < self.lo.y || self.hi.y < ego_lo.y {
-            return false;
-        }
-        match &self.bbox {
-            Some(b) => b.intersects(ego),
-            None => self.polygon.intersects(&ego.polygon()),
+        self.overlaps_bounds(ego_lo, ego_hi) && self.touches(&BoxShape::new(ego))
+    }
+    /// Whether the object's bounds meet [lo, hi] (the cheap first test of [`ObsObject::intersects`]).
+    pub fn overlaps_bounds(&self, lo: Point2, hi: Point2) -> bool {
+        !(hi.x < self.lo.x || self.hi.x < lo.x || hi.y < self.lo.y || self.hi.y < lo.y)
+    }
+    /// The exact test of [`ObsObject::intersects`] after the bounds test: separating axes for an agent box,
+    /// polygon intersection for a red light.
+    ///
+    /// `Polygon::intersects` is a disjunction — bounds meet, and some pair of edges meets or one polygon covers
+    /// the other's first vertex — so its terms may be tried in any order: the cheapest for a red light the ego
+    /// drives through, the light's polygon covering the ego's first corner, goes first.
+    pub fn touches(&self, ego: &BoxShape) -> bool {
+        match (&self.shape, &self.prepared) {
+            (Some(s), _) => s.intersects(ego),
+            (None, Some(p)) if self.overlaps_bounds(ego.lo, ego.hi) && p.covers(ego.corners[0]) => true,
+            (None, _) => self.polygon.intersects(&Polygon::new(ego.corners.to_vec())),
         }
     }
 }
@@ -191,19 +222,23 @@ pub struct Observation {
 
 /// Bounds of a box (via its corners).
 pub fn box_bounds(b: &OrientedBox) -> (Point2, Point2) {
-    let c = b.corners();
-    let mut lo = c[0];
-    let mut hi = c[0];
-    for p in &c[1..] {
-        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
-        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
-    }
-    (lo, hi)
+    corner_bounds(&b.corners())
 }
 
 /// The ego footprint box of a rear-axle state.
 pub fn ego_box(s: &State) -> OrientedBox {
     PACIFICA.footprint(Pose2::new(s[0], s[1], s[2]))
+}
+
+/// [`ego_box`] and its [`BoxShape`], the heading's unit vector computed once for both (the values are those
+/// of `PACIFICA.footprint` and `BoxShape::new`).
+pub fn ego_footprint(s: &State) -> (OrientedBox, BoxShape) {
+    let u = Point2::from_angle(s[2]);
+    let d = PACIFICA.rear_axle_to_center();
+    let center = Point2::new(s[0] + d * u.x, s[1] + d * u.y);
+    let (length, width) = (PACIFICA.length(), PACIFICA.width);
+    let bbox = OrientedBox::new(Pose2::new(center.x, center.y, s[2]), length, width);
+    (bbox, BoxShape::with_direction(center, u, length, width))
 }
 
 impl Observation {
@@ -250,8 +285,7 @@ impl Observation {
             });
             for (t, b) in boxes.into_iter().enumerate() {
                 if let Some(b) = b {
-                    let (lo, hi) = box_bounds(&b);
-                    steps[t].push(ObsObject { track: ti, polygon: b.polygon(), bbox: Some(b), lo, hi });
+                    steps[t].push(ObsObject::agent(ti, b));
                 }
             }
         }
@@ -275,10 +309,9 @@ impl Observation {
                 };
                 // An on-route light whose connector is not in the map has no polygon: nothing to run.
                 let Some(poly) = poly else { continue };
-                let (lo, hi) = poly.bounds();
                 for (t, step) in steps.iter_mut().enumerate() {
                     if l.red.at(t) {
-                        step.push(ObsObject { track: u32::MAX, polygon: poly.clone(), bbox: None, lo, hi });
+                        step.push(ObsObject::red_light(poly.clone()));
                     }
                 }
             }

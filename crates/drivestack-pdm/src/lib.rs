@@ -10,7 +10,10 @@
 //! - [`context`], [`metrics`], [`comfort`], [`savgol`]: the sub-metrics (§4);
 //! - [`score`]: [`PreparedCache`] — shared preprocessing per cache, then v1 / v2 scores of one or N
 //!   trajectories with EP normalisation, the human penalty filter and extended comfort (§1, §5);
-//! - [`bench`]: ready-made workloads for `drivestack bench score`.
+//! - [`two_stage`]: the two-stage (navhard) aggregation of given stage results (§6);
+//! - [`spd`], [`box_shape`], [`prepared_polygon`]: the fast exact kernels behind the scorer (Cholesky solves,
+//!   box overlap, point-in-polygon), equal bit for bit to the straightforward computations;
+//! - [`bench`](mod@bench): ready-made workloads for `drivestack bench score`.
 //!
 //! ```no_run
 //! use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
@@ -22,6 +25,7 @@
 //! ```
 
 pub mod bench;
+pub mod box_shape;
 pub mod cache;
 pub mod centerline;
 pub mod closed;
@@ -31,12 +35,14 @@ pub mod error;
 pub mod interp;
 pub mod lqr;
 pub mod metrics;
+pub mod prepared_polygon;
 pub mod savgol;
 pub mod scene_cache;
 pub mod score;
 pub mod simulator;
 pub mod spd;
 pub mod state;
+pub mod two_stage;
 
 pub use cache::MetricCache;
 pub use context::Version;

@@ -11,6 +11,7 @@ use crate::spd::Factored;
 use crate::state::{idx, State, DT};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::PACIFICA;
+use std::cell::RefCell;
 use std::sync::OnceLock;
 
 /// Tracking horizon in steps.
@@ -42,27 +43,28 @@ fn profile(x0: f64, derivs: &[f64]) -> Vec<f64> {
 
 /// Normal matrix of a "cumulative" design: `A[k, 0] = w0·g_k`, `A[k, j] = w1·g_k` for 1 ≤ j ≤ k (0 for j > k),
 /// where `gg[k]` = squared row norm factor. Entry (i, j) = wi·wj·Σ_{k ≥ max(i, j, 1 if either > 0)} gg[k].
-fn cumulative_normal_matrix(gg: &[f64; M], w0: f64, w1: f64) -> [[f64; M]; M] {
+fn cumulative_normal_matrix(gg: &[f64; M], w0: f64, w1: f64, m: &mut [[f64; M]; M]) {
     // suffix[k] = Σ_{k' ≥ k} gg[k'].
     let mut suffix = [0.0; M + 1];
     for k in (0..M).rev() {
         suffix[k] = suffix[k + 1] + gg[k];
     }
-    let mut m = [[0.0; M]; M];
+    // Entry (i, j) = (wi·wj)·suffix[max(i, j)], evaluated in that order; the two weight products of a row are
+    // computed once.
     for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            let wi = if i == 0 { w0 } else { w1 };
-            let wj = if j == 0 { w0 } else { w1 };
-            *v = wi * wj * suffix[i.max(j)];
+        let wi = if i == 0 { w0 } else { w1 };
+        let (w_first, w_rest) = (wi * w0, wi * w1);
+        row[0] = w_first * suffix[i];
+        for (j, v) in row.iter_mut().enumerate().skip(1) {
+            *v = w_rest * suffix[i.max(j)];
         }
     }
-    m
 }
 
 /// The velocity fit's normal matrix (cumulative design of row factors `gg` plus the jerk penalty RᵀR).
-fn velocity_normal_matrix(gg: &[f64; M]) -> [[f64; M]; M] {
+fn velocity_normal_matrix(gg: &[f64; M], m: &mut [[f64; M]; M]) {
     let dt2 = DT * DT;
-    let mut m = cumulative_normal_matrix(gg, DT, dt2);
+    cumulative_normal_matrix(gg, DT, dt2, m);
     // Jerk penalty RᵀR with R = [0 | D]. navsim's `_make_banded_difference_matrix` writes `D[:, 1:] = I` and
     // then `D[:, :-1] = −I`, and the second assignment overwrites the +1 of every row but the last: D = −I with
     // one extra +1 at (37, 38). So R row r has −1 at column r + 1, and row 37 also +1 at column 39 (PDMS.md
@@ -74,14 +76,24 @@ fn velocity_normal_matrix(gg: &[f64; M]) -> [[f64; M]; M] {
     m[b][b] += JERK_PENALTY;
     m[a][b] -= JERK_PENALTY;
     m[b][a] -= JERK_PENALTY;
-    m
 }
 
 /// The factorised velocity-fit matrix of reference headings whose `cos² + sin²` all round to exactly 1 (the
 /// common case: then the matrix depends on dt and M only), built once.
 fn unit_velocity_factor() -> Option<&'static Factored<M>> {
     static FACTOR: OnceLock<Option<Factored<M>>> = OnceLock::new();
-    FACTOR.get_or_init(|| Factored::new(velocity_normal_matrix(&[1.0; M]))).as_ref()
+    FACTOR
+        .get_or_init(|| {
+            let mut f = Factored::zeroed();
+            velocity_normal_matrix(&[1.0; M], f.matrix_mut());
+            f.factor().then_some(f)
+        })
+        .as_ref()
+}
+
+thread_local! {
+    /// Per-thread room for the fits' matrices and factors (three 40 × 40 arrays, not copied per proposal).
+    static SCRATCH: RefCell<Box<Factored<M>>> = RefCell::new(Box::new(Factored::zeroed()));
 }
 
 /// Reference velocity (40) and curvature (40) profiles of 41 reference poses (PDMS.md §3.2).
@@ -108,32 +120,43 @@ pub fn reference_profiles(poses: &[State]) -> Option<(Vec<f64>, Vec<f64>)> {
             aty[j] = if j == 0 { DT } else { dt2 } * acc;
         }
     }
-    let x = if gg.iter().all(|&g| g == 1.0) {
-        unit_velocity_factor()?.solve(&aty)
-    } else {
-        Factored::new(velocity_normal_matrix(&gg))?.solve(&aty)
-    };
-    let velocity = profile(x[0], &x[1..]);
-    // Curvature fit: y = Δθ; A[k, 0] = v_k dt, A[k, j] = v_k dt² (1 ≤ j ≤ k).
-    let mut gg = [0.0; M];
-    let mut aty = [0.0; M];
-    let mut acc = 0.0;
-    for k in (0..M).rev() {
-        let dtheta = normalize_angle(poses[k + 1][idx::HEADING] - poses[k][idx::HEADING]);
-        gg[k] = velocity[k] * velocity[k];
-        acc += velocity[k] * dtheta;
-        aty[k] = acc;
-    }
-    for (j, a) in aty.iter_mut().enumerate() {
-        *a *= if j == 0 { DT } else { dt2 };
-    }
-    let mut m = cumulative_normal_matrix(&gg, DT, dt2);
-    for (i, row) in m.iter_mut().enumerate() {
-        row[i] += if i == 0 { INITIAL_CURVATURE_PENALTY } else { CURVATURE_RATE_PENALTY };
-    }
-    let x = Factored::new(m)?.solve(&aty);
-    let curvature = profile(x[0], &x[1..]);
-    Some((velocity, curvature))
+    SCRATCH.with(|scratch| {
+        let mut f = scratch.borrow_mut();
+        let x = if gg.iter().all(|&g| g == 1.0) {
+            unit_velocity_factor()?.solve(&aty)
+        } else {
+            velocity_normal_matrix(&gg, f.matrix_mut());
+            if !f.factor() {
+                return None;
+            }
+            f.solve(&aty)
+        };
+        let velocity = profile(x[0], &x[1..]);
+        // Curvature fit: y = Δθ; A[k, 0] = v_k dt, A[k, j] = v_k dt² (1 ≤ j ≤ k).
+        let mut gg = [0.0; M];
+        let mut aty = [0.0; M];
+        let mut acc = 0.0;
+        for k in (0..M).rev() {
+            let dtheta = normalize_angle(poses[k + 1][idx::HEADING] - poses[k][idx::HEADING]);
+            gg[k] = velocity[k] * velocity[k];
+            acc += velocity[k] * dtheta;
+            aty[k] = acc;
+        }
+        for (j, a) in aty.iter_mut().enumerate() {
+            *a *= if j == 0 { DT } else { dt2 };
+        }
+        let m = f.matrix_mut();
+        cumulative_normal_matrix(&gg, DT, dt2, m);
+        for (i, row) in m.iter_mut().enumerate() {
+            row[i] += if i == 0 { INITIAL_CURVATURE_PENALTY } else { CURVATURE_RATE_PENALTY };
+        }
+        if !f.factor() {
+            return None;
+        }
+        let x = f.solve(&aty);
+        let curvature = profile(x[0], &x[1..]);
+        Some((velocity, curvature))
+    })
 }
 
 /// One tracker command: longitudinal acceleration and steering rate.
@@ -232,13 +255,19 @@ mod tests {
         // equal a fresh factorisation of the same matrix bit for bit.
         let mut gg = [1.0; M];
         let shared = unit_velocity_factor().expect("spd");
-        let fresh = Factored::new(velocity_normal_matrix(&gg)).expect("spd");
+        let mut fresh = Factored::zeroed();
+        velocity_normal_matrix(&gg, fresh.matrix_mut());
+        assert!(fresh.factor());
         let b: [f64; M] = std::array::from_fn(|k| (k as f64 * 0.37).sin());
         let (x1, x2) = (shared.solve(&b), fresh.solve(&b));
         assert!(x1.iter().zip(&x2).all(|(a, c)| a.to_bits() == c.to_bits()));
-        // One ulp off 1 is a different matrix and takes the general path.
-        gg[7] = 1.0 + f64::EPSILON;
-        assert_ne!(velocity_normal_matrix(&gg), velocity_normal_matrix(&[1.0; M]));
+        // One ulp off 1 (in the last row factor, which no larger suffix sum absorbs) is a different matrix, so
+        // the shared factor must not be used for it.
+        gg[M - 1] = 1.0 + f64::EPSILON;
+        let (mut m1, mut m2) = ([[0.0; M]; M], [[0.0; M]; M]);
+        velocity_normal_matrix(&gg, &mut m1);
+        velocity_normal_matrix(&[1.0; M], &mut m2);
+        assert_ne!(m1, m2);
     }
 
     #[test]

@@ -2,9 +2,11 @@
 //! DDC, TLC, raw progress, TTC, LK and comfort. Everything here is independent of the other proposals of a
 //! scoring call; only EP's normalisation couples them (see [`crate::score`]).
 
+use crate::box_shape::{corners_at, BoxShape};
 use crate::centerline::Centerline;
 use crate::comfort::{comfort_checks, comfort_checks_v1};
-use crate::context::{box_bounds, ego_box, DrivableMap, EgoArea, Observation, Version};
+use crate::context::{ego_footprint, DrivableMap, EgoArea, Observation, Version};
+use crate::savgol::hypot;
 use crate::state::{idx, State, DT, NUM_STATES};
 use drivestack_scene::geom::{OrientedBox, Point2, Pose2};
 
@@ -82,15 +84,15 @@ pub fn evaluate(
     version: Version,
 ) -> ProposalEval {
     debug_assert_eq!(states.len(), NUM_STATES);
-    let boxes: Vec<OrientedBox> = states.iter().map(ego_box).collect();
-    let bounds: Vec<(Point2, Point2)> = boxes.iter().map(box_bounds).collect();
+    let (boxes, shapes): (Vec<OrientedBox>, Vec<BoxShape>) = states.iter().map(ego_footprint).unzip();
     let centers: Vec<Point2> = boxes.iter().map(|b| b.center.position()).collect();
-    let ego_areas: Vec<EgoArea> = boxes
+    let ego_areas: Vec<EgoArea> = shapes
         .iter()
+        .zip(&centers)
         .zip(states)
-        .map(|(b, s)| map.ego_area(&b.corners(), b.center.position(), Point2::new(s[idx::X], s[idx::Y])))
+        .map(|((b, &c), s)| map.ego_area(&b.corners, c, Point2::new(s[idx::X], s[idx::Y])))
         .collect();
-    let speeds: Vec<f64> = states.iter().map(|s| s[idx::VX].hypot(s[idx::VY])).collect();
+    let speeds: Vec<f64> = states.iter().map(|s| hypot(s[idx::VX], s[idx::VY])).collect();
     let n_tracks = obs.tracks.len();
 
     // NC and TLC (§4.3, §4.6).
@@ -100,9 +102,9 @@ pub fn evaluate(
     let mut ignored = vec![false; n_tracks];
     let mut contacts = Vec::new();
     for t in 0..NUM_STATES {
-        let (lo, hi) = bounds[t];
+        let shape = &shapes[t];
         for o in &obs.steps[t] {
-            if !o.intersects(&boxes[t], lo, hi) {
+            if !(o.overlaps_bounds(shape.lo, shape.hi) && o.touches(shape)) {
                 continue;
             }
             if o.is_red_light() {
@@ -125,7 +127,7 @@ pub fn evaluate(
             } else if relative_angle(pose(&states[t]), o.centroid()) > 150f64.to_radians() {
                 false // ACTIVE_REAR
             } else {
-                let (fl, fr) = boxes[t].front_edge();
+                let (fl, fr) = (shape.corners[0], shape.corners[3]);
                 // ACTIVE_FRONT, else ACTIVE_LATERAL (at fault only outside the own lane).
                 o.polygon.intersects_segment(fl, fr) || lateral_at_fault
             };
@@ -188,14 +190,20 @@ pub fn evaluate(
             let dt = off as f64 * DT;
             let shift = dxy * dt;
             let b = &boxes[t];
-            let moved = OrientedBox::new(
-                Pose2::new(b.center.x + shift.x, b.center.y + shift.y, b.center.heading),
-                b.length,
-                b.width,
-            );
-            let (lo, hi) = (bounds[t].0 + shift, bounds[t].1 + shift);
+            let (lo, hi) = (shapes[t].lo + shift, shapes[t].hi + shift);
+            // The footprint moved by `shift` (corners as `OrientedBox::new(moved centre).corners()`), built on
+            // the first object whose bounds meet the moved bounds.
+            let mut moved: Option<BoxShape> = None;
+            let axes = shapes[t].axes;
             for o in objects {
-                if o.is_red_light() || !o.intersects(&moved, lo, hi) {
+                if o.is_red_light() || !o.overlaps_bounds(lo, hi) {
+                    continue;
+                }
+                let m = moved.get_or_insert_with(|| {
+                    let c = Point2::new(b.center.x + shift.x, b.center.y + shift.y);
+                    BoxShape { corners: corners_at(c, axes[0], b.length, b.width), axes, lo, hi }
+                });
+                if !o.touches(m) {
                     continue;
                 }
                 let ti = o.track as usize;

@@ -107,6 +107,17 @@ impl Savgol {
     }
 }
 
+/// `x.hypot(y)`, skipping the library call when `y` is zero: `hypot(x, ±0)` is `|x|` exactly (C11 F.10.4.3,
+/// which the platform's `hypot` follows), and the simulator's states have zero lateral velocity and
+/// acceleration.
+pub fn hypot(x: f64, y: f64) -> f64 {
+    if y == 0.0 {
+        x.abs()
+    } else {
+        x.hypot(y)
+    }
+}
+
 /// `np.round(x, 8)`: `rint(x · 1e8) / 1e8` (ties to even).
 pub fn round8(x: f64) -> f64 {
     (x * 1e8).round_ties_even() / 1e8
@@ -192,6 +203,17 @@ mod tests {
         let g = Savgol::new(30, 5, 3, 2, 0.1);
         let x: Vec<f64> = (0..30).map(|i| (i as f64 * 0.1).powi(2)).collect();
         assert!(g.apply(&x).iter().all(|v| (v - 2.0).abs() < 1e-8));
+    }
+
+    #[test]
+    fn hypot_with_a_zero_leg_is_the_absolute_value() {
+        for x in [0.0, -0.0, 1e-310, -3.25, 7.1e300, f64::INFINITY, f64::NEG_INFINITY, 0.1 + 0.2] {
+            for z in [0.0, -0.0] {
+                assert_eq!(hypot(x, z).to_bits(), x.hypot(z).to_bits(), "{x}");
+            }
+        }
+        assert!(hypot(f64::NAN, 0.0).is_nan());
+        assert_eq!(hypot(3.0, 4.0), 5.0);
     }
 
     #[test]

@@ -190,34 +190,48 @@ impl PreparedCache {
     pub fn new(cache: &MetricCache) -> Result<Self> {
         cache.validate()?;
         let initial = initial_state(&cache.ego);
-        let map = DrivableMap::new(cache);
-        let centerline = Centerline::new(cache.centerline.iter().map(|p| Point2::new(p[0], p[1])).collect());
         let history = cache.ego_history.as_ref().map(|h| history_states(cache.t0_us, h));
-        let pdm_ref = pdm_reference_states(cache.t0_us, &initial, &cache.pdm_reference);
-        let pdm_states = simulate(&initial, &pdm_ref).ok_or_else(|| sim_error("pdm_reference"))?;
-        let obs2 = Observation::new(cache, Version::V2, &initial);
-        let pdm2 = evaluate(&pdm_states, &map, &obs2, &centerline, history.as_deref(), Version::V2);
-        let v1_agents = if cache.has_v1_horizon() { cache.agents.clone() } else { Vec::new() };
-        let has_v1 = cache.has_v1_horizon();
-        let human = match &cache.human_trajectory {
-            Some(h) => {
-                let r = trajectory_reference(cache.t0_us, &initial, h);
-                let s = simulate(&initial, &r).ok_or_else(|| sim_error("human_trajectory"))?;
-                // Scored alone (single proposal, no history): EP normalised against itself.
-                let e = evaluate(&s, &map, &obs2, &centerline, None, Version::V2);
-                let norm = e.progress_raw * e.multiplicative(Version::V2);
-                Some(v2_subscores(&e, ep_v2(e.progress_raw, norm)))
-            }
-            None => None,
+        let simulate_plan = |t0_us: i64, start: &State, plan: &[[f64; 3]], field: &str| {
+            simulate(start, &trajectory_reference(t0_us, start, plan)).ok_or_else(|| sim_error(field))
         };
-        let (prev_states, prev_gap_us) = match &cache.prev {
-            Some(p) => {
-                let pi = initial_state(&p.ego);
-                let r = trajectory_reference(p.t0_us, &pi, &p.trajectory);
-                (Some(simulate(&pi, &r).ok_or_else(|| sim_error("prev.trajectory"))?), cache.t0_us - p.t0_us)
-            }
+        // Independent parts run side by side (results do not depend on how rayon schedules them): the map
+        // index and observation on one side, the three simulations on the other.
+        let ((map, obs2), (pdm_states, human_states, prev)) = rayon::join(
+            || rayon::join(|| DrivableMap::new(cache), || Observation::new(cache, Version::V2, &initial)),
+            || {
+                let pdm_ref = pdm_reference_states(cache.t0_us, &initial, &cache.pdm_reference);
+                let pdm = simulate(&initial, &pdm_ref).ok_or_else(|| sim_error("pdm_reference"));
+                let human = cache
+                    .human_trajectory
+                    .as_ref()
+                    .map(|h| simulate_plan(cache.t0_us, &initial, h, "human_trajectory"));
+                let prev = cache.prev.as_ref().map(|p| {
+                    let pi = initial_state(&p.ego);
+                    simulate_plan(p.t0_us, &pi, &p.trajectory, "prev.trajectory").map(|s| (s, cache.t0_us - p.t0_us))
+                });
+                (pdm, human, prev)
+            },
+        );
+        let pdm_states = pdm_states?;
+        let human_states = human_states.transpose()?;
+        let (prev_states, prev_gap_us) = match prev.transpose()? {
+            Some((s, gap)) => (Some(s), gap),
             None => (None, 0),
         };
+        let centerline = Centerline::new(cache.centerline.iter().map(|p| Point2::new(p[0], p[1])).collect());
+        let (pdm2, human) = rayon::join(
+            || evaluate(&pdm_states, &map, &obs2, &centerline, history.as_deref(), Version::V2),
+            || {
+                human_states.as_ref().map(|s| {
+                    // Scored alone (single proposal, no history): EP normalised against itself.
+                    let e = evaluate(s, &map, &obs2, &centerline, None, Version::V2);
+                    let norm = e.progress_raw * e.multiplicative(Version::V2);
+                    v2_subscores(&e, ep_v2(e.progress_raw, norm))
+                })
+            },
+        );
+        let v1_agents = if cache.has_v1_horizon() { cache.agents.clone() } else { Vec::new() };
+        let has_v1 = cache.has_v1_horizon();
         Ok(Self {
             t0_us: cache.t0_us,
             initial,

@@ -4,16 +4,17 @@
 //!
 //! The arithmetic is the plain textbook one — every entry is accumulated in the same order, operation by
 //! operation, as a row-by-row loop would — so results are bit-for-bit those of the straightforward
-//! implementation. Speed comes only from evaluating independent accumulations side by side (four rows of the
-//! factor or of the residual at once), which keeps the floating-point pipeline busy instead of waiting on one
-//! dependency chain, and from factorising a matrix once when many right-hand sides share it.
+//! implementation (a test holds them to it). Speed comes only from evaluating independent accumulations side
+//! by side (the factor and the forward substitution column by column, the residual four rows at once), which
+//! keeps the floating-point pipeline busy instead of waiting on one dependency chain, from keeping the
+//! matrices in place (no copies of 40 × 40 arrays per solve) and from factorising a matrix once when many
+//! right-hand sides share it.
 
-/// A factorised `N × N` SPD matrix: the matrix itself (for the refinement residual), its Cholesky factor `L`
-/// and `Lᵀ` (row `i` of `Lᵀ` = column `i` of `L`, for a contiguous backward substitution).
+/// A factorised `N × N` SPD matrix: the matrix itself (for the refinement residual) and its Cholesky factor
+/// stored by columns (`lt[k][i]` = `L[i][k]`, i ≥ k).
 #[derive(Debug, Clone)]
 pub struct Factored<const N: usize> {
     m: [[f64; N]; N],
-    l: [[f64; N]; N],
     lt: [[f64; N]; N],
 }
 
@@ -22,101 +23,76 @@ fn sum_start() -> f64 {
     std::iter::empty::<f64>().sum()
 }
 
-/// In-place Cholesky factorisation of the lower triangle of `a` (`a[i][j]`, `j ≤ i`, becomes `L[i][j]`).
-/// Returns false when the matrix is not numerically positive definite (a pivot ≤ 0 or NaN).
-fn factor_in_place<const N: usize>(a: &mut [[f64; N]; N]) -> bool {
-    for j in 0..N {
-        let (top, bottom) = a.split_at_mut(j + 1);
-        let row_j = &mut top[j];
-        let mut d = row_j[j];
-        for k in 0..j {
-            d -= row_j[k] * row_j[k];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        row_j[j] = d;
-        let rj = &row_j[..j];
-        // L[i][j] = (a[i][j] − Σ_{k<j} L[i][k]·L[j][k]) / L[j][j] for every i > j: independent rows, four at a
-        // time, each summed in ascending k.
-        let mut quads = bottom.chunks_exact_mut(4);
-        for quad in &mut quads {
-            let [r0, r1, r2, r3] = quad else { unreachable!("chunks_exact_mut(4) yields 4 rows") };
-            let (mut s0, mut s1, mut s2, mut s3) = (r0[j], r1[j], r2[j], r3[j]);
-            for (k, &x) in rj.iter().enumerate() {
-                s0 -= r0[k] * x;
-                s1 -= r1[k] * x;
-                s2 -= r2[k] * x;
-                s3 -= r3[k] * x;
-            }
-            r0[j] = s0 / d;
-            r1[j] = s1 / d;
-            r2[j] = s2 / d;
-            r3[j] = s3 / d;
-        }
-        for r in quads.into_remainder() {
-            let mut s = r[j];
-            for (k, &x) in rj.iter().enumerate() {
-                s -= r[k] * x;
-            }
-            r[j] = s / d;
-        }
-    }
-    true
-}
-
 impl<const N: usize> Factored<N> {
-    /// Factorises `m` (only its lower triangle is read by the factorisation; the whole of it by the
-    /// refinement). `None` when `m` is not numerically positive definite.
+    /// All zeros (factorise after filling [`Factored::matrix_mut`]).
+    pub fn zeroed() -> Self {
+        Self { m: [[0.0; N]; N], lt: [[0.0; N]; N] }
+    }
+
+    /// Factorises `m`. `None` when `m` is not numerically positive definite.
     pub fn new(m: [[f64; N]; N]) -> Option<Self> {
-        let mut l = m;
-        if !factor_in_place(&mut l) {
-            return None;
-        }
-        let mut lt = [[0.0; N]; N];
-        for (i, row) in l.iter().enumerate() {
-            for (k, &v) in row.iter().enumerate().take(i + 1) {
-                lt[k][i] = v;
+        let mut f = Self { m, lt: [[0.0; N]; N] };
+        f.factor().then_some(f)
+    }
+
+    /// The matrix, to be filled in place before [`Factored::factor`] (saves copying it around).
+    pub fn matrix_mut(&mut self) -> &mut [[f64; N]; N] {
+        &mut self.m
+    }
+
+    /// Cholesky factorisation of the matrix's lower triangle. Returns false when the matrix is not numerically
+    /// positive definite (a pivot ≤ 0 or NaN); the factor is then unusable.
+    ///
+    /// Column-oriented ("right-looking"): once column k of `L` is known, every entry (i, j) with i ≥ j > k
+    /// loses `L[i][k]·L[j][k]`. Each entry thus receives exactly the subtractions of the row-by-row algorithm,
+    /// in the same ascending k, so the factor is the same bit for bit; but the updates of one column run over
+    /// contiguous memory without a dependency between them, which the compiler vectorises.
+    pub fn factor(&mut self) -> bool {
+        let (m, lt) = (&self.m, &mut self.lt);
+        // lt[k][i] (i ≥ k), the working column k, starts as m[i][k] and ends as L[i][k].
+        for (k, col) in lt.iter_mut().enumerate() {
+            for (i, v) in col.iter_mut().enumerate().skip(k) {
+                *v = m[i][k];
             }
         }
-        Some(Self { m, l, lt })
+        for k in 0..N {
+            let (done, rest) = lt.split_at_mut(k + 1);
+            let col = &mut done[k];
+            let d = col[k];
+            if d.is_nan() || d <= 0.0 {
+                return false;
+            }
+            let d = d.sqrt();
+            col[k] = d;
+            for v in &mut col[k + 1..] {
+                *v /= d;
+            }
+            for (jj, cj) in rest.iter_mut().enumerate() {
+                let j = k + 1 + jj;
+                let x = col[j];
+                for (t, &lik) in cj[j..].iter_mut().zip(&col[j..]) {
+                    *t -= lik * x;
+                }
+            }
+        }
+        true
     }
 
     /// Solves `L Lᵀ x = b` in place.
     fn substitute(&self, b: &mut [f64; N]) {
-        // Forward: b[i] = (b[i] − Σ_{k<i} L[i][k]·b[k]) / L[i][i], ascending k. Four rows at a time: their sums
-        // over the rows solved before the block run side by side, then the block's triangle in order.
-        let mut i = 0;
-        while i + 4 <= N {
-            let rows = [&self.l[i], &self.l[i + 1], &self.l[i + 2], &self.l[i + 3]];
-            let mut s = [b[i], b[i + 1], b[i + 2], b[i + 3]];
-            for (k, &bk) in b[..i].iter().enumerate() {
-                s[0] -= rows[0][k] * bk;
-                s[1] -= rows[1][k] * bk;
-                s[2] -= rows[2][k] * bk;
-                s[3] -= rows[3][k] * bk;
+        let lt = &self.lt;
+        // Forward: b[i] = (b[i] − Σ_{k<i} L[i][k]·b[k]) / L[i][i], ascending k — applied column by column (each
+        // b[i] still receives its terms in ascending k), contiguous and vectorisable.
+        for k in 0..N {
+            let bk = b[k] / lt[k][k];
+            b[k] = bk;
+            for (bi, &lik) in b[k + 1..].iter_mut().zip(&lt[k][k + 1..]) {
+                *bi -= lik * bk;
             }
-            for r in 0..4 {
-                for q in 0..r {
-                    s[r] -= rows[r][i + q] * b[i + q];
-                }
-                b[i + r] = s[r] / rows[r][i + r];
-            }
-            i += 4;
-        }
-        while i < N {
-            let row = &self.l[i];
-            let mut s = b[i];
-            for (k, &bk) in b[..i].iter().enumerate() {
-                s -= row[k] * bk;
-            }
-            b[i] = s / row[i];
-            i += 1;
         }
         // Backward: b[i] = (b[i] − Σ_{k>i} L[k][i]·b[k]) / L[i][i], ascending k (a single dependency chain).
         for i in (0..N).rev() {
-            let col = &self.lt[i];
+            let col = &lt[i];
             let mut s = b[i];
             for k in i + 1..N {
                 s -= col[k] * b[k];

@@ -170,6 +170,7 @@ pub fn dense_scene() -> (Scene, Map) {
             traffic_lights: lights.clone(),
             roadblock_ids: vec![],
             images: Default::default(),
+            teacher_images: Default::default(),
         })
         .collect();
     let scene = Scene {

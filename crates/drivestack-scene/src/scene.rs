@@ -88,6 +88,10 @@ pub struct Frame {
     /// Sensor images of this frame, paths relative to the dataset root (empty when none were written).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub images: BTreeMap<CameraName, String>,
+    /// Teacher renders (RAP-style rasterized twins) of this frame, paths relative to the dataset root (empty when
+    /// none were written).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub teacher_images: BTreeMap<CameraName, String>,
 }
 
 impl Frame {

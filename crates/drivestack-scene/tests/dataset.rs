@@ -116,6 +116,7 @@ fn scene(log: &str, log_id: u64, map: &str, k: i64, speed: f64) -> Scene {
                 traffic_lights: vec![TrafficLightStatus { lane_connector_id: 3, state: LightState::Green }],
                 roadblock_ids: vec![1, 4],
                 images: BTreeMap::new(),
+                teacher_images: Default::default(),
             }
         })
         .collect::<Vec<_>>();

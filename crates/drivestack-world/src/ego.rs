@@ -5,7 +5,9 @@
 //! The world only ever calls the trait, so another expert (the scorer's PDM-Closed) can take the wheel without
 //! touching the world.
 
-use crate::motion::{lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID};
+use crate::motion::{
+    lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
+};
 use crate::simmap::{off_tracking, path_pose, project, SimMap};
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -73,8 +75,8 @@ pub struct RuleBasedExpert {
 }
 
 /// Normal deceleration limit (m/s²); harder braking only in emergencies.
-const COMFORT_DECEL: f64 = 3.0;
-const MAX_DECEL: f64 = 8.0;
+pub(crate) const COMFORT_DECEL: f64 = 3.0;
+pub(crate) const MAX_DECEL: f64 = 8.0;
 const MAX_ACCEL: f64 = 2.0;
 /// The ego's front bumper stops this far before a stop point.
 pub(crate) const STOP_MARGIN: f64 = 1.0;
@@ -426,18 +428,24 @@ impl RuleBasedExpert {
         Some(Decision { hit, stop, stop_connector, red_ahead, a_curve, v0 })
     }
 
-    /// Moves the ego one step by IDM under a [`Decision`]: the rule-based expert's own motion.
-    pub(crate) fn integrate(&mut self, view: &WorldView<'_>, dt: f64, d: &Decision) -> EgoState {
-        let map = view.map;
-        let v = self.v;
-        let (hit, stop, a_curve, v0) = (d.hit, d.stop, d.a_curve, d.v0);
-        let leader = match (hit, stop) {
+    /// The IDM acceleration under a [`Decision`] (before the comfort and jerk limits): the stop point or the
+    /// obstacle ahead, whichever is nearer, as the leader; the curve bound below [`COMFORT_DECEL`] only.
+    pub(crate) fn idm_accel(&self, d: &Decision) -> f64 {
+        let leader = match (d.hit, d.stop) {
             (Some(h), Some(s)) if s < h.gap => Some((s.max(0.0), 0.0)),
             (Some(h), _) => Some((h.gap, h.speed)),
             (None, Some(s)) => Some((s.max(0.0), 0.0)),
             (None, None) => None,
         };
-        let a_idm = self.idm.accel(v, v0, leader).min(a_curve.max(-COMFORT_DECEL));
+        self.idm.accel(self.v, d.v0, leader).min(d.a_curve.max(-COMFORT_DECEL))
+    }
+
+    /// Moves the ego one step by IDM under a [`Decision`]: the rule-based expert's own motion.
+    pub(crate) fn integrate(&mut self, view: &WorldView<'_>, dt: f64, d: &Decision) -> EgoState {
+        let map = view.map;
+        let v = self.v;
+        let (hit, stop) = (d.hit, d.stop);
+        let a_idm = self.idm_accel(d);
         let mut a = if a_idm < -COMFORT_DECEL { a_idm.max(-MAX_DECEL) } else { a_idm.min(MAX_ACCEL) };
         if a > self.a {
             a = a.min(self.a + 4.0 * dt);

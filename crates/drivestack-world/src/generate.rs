@@ -1,8 +1,10 @@
-//! Logs and worlds: maps from the road-network generator, a warmed-up traffic simulation with the expert ego,
+//! Logs and worlds: maps from the road-network generator, a warmed-up traffic simulation with the expert ego
+//! (`expert` in the config),
 //! 2 Hz frames, NAVSIM-style scenes and the train/val/test split.
 
-use crate::config::{ConfigError, WorldConfig};
-use crate::ego::{EgoState, RuleBasedExpert};
+use crate::config::{ConfigError, ExpertKind, WorldConfig};
+use crate::ego::{EgoDriver, EgoState, RuleBasedExpert};
+use crate::pdm_expert::PdmClosedExpert;
 use crate::roadnet::{self, GeneratedMap, MapConfigError};
 use crate::scenes::{cut_scenes, record_frame, FrameInfo};
 use crate::sim::{Sim, Violations, DT};
@@ -289,8 +291,12 @@ fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng) -> bool
             continue;
         }
         let speed = (piece.v_max * 0.6).min(7.0);
-        let driver = RuleBasedExpert::new(rng.random_range(0.85..=1.0));
-        sim.place_ego(Box::new(driver), EgoState { pose, speed, acceleration: 0.0 }, route);
+        let speed_factor = rng.random_range(0.85..=1.0);
+        let driver: Box<dyn EgoDriver> = match cfg.expert {
+            ExpertKind::PdmClosed => Box::new(PdmClosedExpert::new(speed_factor)),
+            ExpertKind::RuleBased => Box::new(RuleBasedExpert::new(speed_factor)),
+        };
+        sim.place_ego(driver, EgoState { pose, speed, acceleration: 0.0 }, route);
         return true;
     }
     false

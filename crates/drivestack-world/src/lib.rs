@@ -7,8 +7,9 @@
 //! - a 10 Hz traffic simulation: vehicles on lane paths with IDM, lane changes with gap checks, red lights and
 //!   yielding through connector claims; cyclists in the rightmost lane; pedestrians on sidewalks and crosswalks;
 //!   parked cars, cones, barriers and signs;
-//! - the ego, driven through the [`EgoDriver`] trait (first implementation: [`RuleBasedExpert`]) along a route
-//!   over 1–3 intersections;
+//! - the ego, driven through the [`EgoDriver`] trait along a route over 1–3 intersections: by default
+//!   [`PdmClosedExpert`] (navsim's PDM-Closed, replanning at 10 Hz within the rule-based layer's stop/go
+//!   decisions), or [`RuleBasedExpert`] alone (`expert = "rule-based"`);
 //! - 2 Hz frames cut into NAVSIM scenes (4 history frames, 10 future frames as in navtest, of which the
 //!   trajectory is the first 8; `num_future_frames = 8` cuts 4 s scenes), with driving commands, situation
 //!   tags and the camera rig, split by log into train / val / test.
@@ -36,7 +37,7 @@
 //!   [`map_name`], [`log_name`];
 //! - [`summarize`]`(scenes) -> WorldStats` with a `Display` table;
 //! - the ego: [`EgoDriver`] (`step(&WorldView, dt) -> EgoState`), [`WorldView`], [`EgoState`],
-//!   [`RuleBasedExpert`]; the map the driver sees: [`SimMap`] (lane graph as pieces, connector conflicts, lights,
+//!   [`RuleBasedExpert`], [`PdmClosedExpert`] (+ [`PdmExpertStats`]), chosen by [`ExpertKind`]; the map the driver sees: [`SimMap`] (lane graph as pieces, connector conflicts, lights,
 //!   crosswalks) built from a [`MapInput`] with a [`SignalTiming`];
 //! - [`Violations`]: ego collisions, ego off-drivable steps, ego red-light entries, agent collisions.
 
@@ -44,6 +45,7 @@ pub mod config;
 pub mod ego;
 pub mod generate;
 mod motion;
+pub mod pdm_expert;
 pub mod roadnet;
 pub(crate) mod scenes;
 mod sim;
@@ -55,6 +57,7 @@ pub use config::{ConfigError, ExpertKind, SplitConfig, TrafficConfig, WorldConfi
 pub use ego::{EgoDriver, EgoState, RuleBasedExpert, WorldView};
 pub use generate::{generate_log, generate_world, log_name, map_name, GeneratedLog, Splits, World, WorldError};
 pub use motion::{Body, EGO_ID};
+pub use pdm_expert::{PdmClosedExpert, PdmExpertStats};
 pub use sim::Violations;
 pub use simmap::{MapInput, SignalTiming, SimMap};
 pub use stats::{summarize, WorldStats};

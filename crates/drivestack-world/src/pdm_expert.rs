@@ -17,20 +17,25 @@
 //!    layer's desired speed, lowered ahead of curves so the ego can slow down at 1.5 m/s² before them.
 //! 3. **Tracking**: the ego takes the next state of the chosen proposal as the scorer's LQR tracker + kinematic
 //!    bicycle simulated it from the current state (so steering and acceleration stay continuous).
-//! 4. **Guard**: the step never carries the front bumper past the rule layer's stop point or closer than
-//!    0.5 m to the nearest body in its corridor; when it would, the step is shortened (braking harder than
-//!    PDM-Closed's 3 m/s² where needed, as the rule-based expert does) and the next step replans.
+//! 4. **Braking cap**: when the rule layer's IDM (towards its stop point, or the nearest body in its corridor,
+//!    which is wider than PDM-Closed's) brakes harder than the plan — a stop decision that came late, a vehicle
+//!    cutting in, a parked car reaching into the lane — the ego brakes as the rule-based expert would
+//!    (jerk-limited while comfortable, at most 8 m/s² in an emergency) along the planned path.
+//! 5. **Guard**: the step never carries the front bumper past the rule layer's stop point or closer than
+//!    0.5 m to the nearest body in its corridor; when it would, the step is shortened and the next step
+//!    replans.
 //!
 //! When PDM-Closed cannot plan (no usable centerline), the rule-based expert drives that step.
 
-use crate::ego::{Decision, EgoDriver, EgoState, RuleBasedExpert, WorldView};
+use crate::ego::{Decision, EgoDriver, EgoState, RuleBasedExpert, WorldView, COMFORT_DECEL, MAX_DECEL};
 use crate::motion::{smoothstep, Body};
 use crate::simmap::{path_pose, remaining, SimMap};
+use drivestack_pdm::cache::{MapObject, MapObjectType};
 use drivestack_pdm::closed::{plan, PdmClosedConfig, PdmClosedInput, TrackedObject};
-use drivestack_pdm::scene_cache::{agent_type, drivable_objects, interior, MAP_RADIUS};
+use drivestack_pdm::scene_cache::{agent_type, interior, MAP_RADIUS};
 use drivestack_pdm::state::{idx, State};
-use drivestack_scene::geom::normalize_angle;
-use drivestack_scene::{MapId, Point2, Pose2, PACIFICA};
+use drivestack_scene::geom::{normalize_angle, simplify_polyline, simplify_ring, Polygon};
+use drivestack_scene::{Map, MapId, Point2, Pose2, PACIFICA};
 use std::collections::BTreeSet;
 
 /// Metres of centerline behind the rear axle.
@@ -43,6 +48,103 @@ const CENTERLINE_STEP: f64 = 1.0;
 const CURVE_DECEL: f64 = 1.5;
 /// Clearance the guard keeps to the nearest body in the corridor (m).
 const GUARD_GAP: f64 = 0.5;
+/// Douglas–Peucker tolerance for the centerline and the map polygons PDM-Closed gets (m). The generator samples
+/// baselines and outlines every metre; on straight runs those vertices are collinear and only cost time in
+/// PDM-Closed's corridor, distance and containment tests. 1 cm moves no boundary by more than 1 cm.
+const SIMPLIFY_TOLERANCE: f64 = 0.01;
+
+/// Map polygons that enter PDM-Closed's drivable map together, with the polygon that decides whether they are
+/// within [`MAP_RADIUS`] of the ego centre (navsim's `PDMDrivableMap` selects lanes by their roadblock and lane
+/// connectors by their roadblock connector).
+struct Group {
+    selector: Polygon,
+    lo: Point2,
+    hi: Point2,
+    objects: Vec<MapObject>,
+}
+
+/// The drivable map of a [`Map`] for PDM-Closed, simplified once per expert (see [`SIMPLIFY_TOLERANCE`]), in
+/// `PDMDrivableMap` order: roadblocks, their lanes, lane connectors, intersections, carparks.
+struct DrivableCache {
+    groups: Vec<Group>,
+}
+
+fn simplified(p: &Polygon) -> Polygon {
+    Polygon::with_holes(
+        simplify_ring(&p.exterior, SIMPLIFY_TOLERANCE),
+        p.holes.iter().map(|h| simplify_ring(h, SIMPLIFY_TOLERANCE)).collect(),
+    )
+}
+
+fn map_object(id: MapId, kind: MapObjectType, p: &Polygon) -> MapObject {
+    let ring = |r: &[Point2]| r.iter().map(|q| [q.x, q.y]).collect::<Vec<_>>();
+    MapObject {
+        token: id.to_string(),
+        kind,
+        polygon: ring(&p.exterior),
+        holes: if p.holes.is_empty() { None } else { Some(p.holes.iter().map(|h| ring(h)).collect()) },
+    }
+}
+
+impl DrivableCache {
+    fn new(map: &Map) -> Self {
+        let l = &map.layers;
+        let mut groups = Vec::new();
+        let mut push = |selector: &Polygon, objects: Vec<MapObject>| {
+            let selector = simplified(selector);
+            let (lo, hi) = selector.bounds();
+            groups.push(Group { selector, lo, hi, objects });
+        };
+        for r in &l.roadblocks {
+            push(&r.polygon, vec![map_object(r.id, MapObjectType::Roadblock, &simplified(&r.polygon))]);
+        }
+        for r in &l.roadblocks {
+            let lanes = r.lane_ids.iter().filter_map(|&id| map.lane(id));
+            push(&r.polygon, lanes.map(|a| map_object(a.id, MapObjectType::Lane, &simplified(&a.polygon))).collect());
+        }
+        for c in &l.roadblock_connectors {
+            let lcs = c.lane_connector_ids.iter().filter_map(|&id| map.connector(id));
+            let objects =
+                lcs.map(|a| map_object(a.id, MapObjectType::LaneConnector, &simplified(&a.polygon))).collect();
+            push(&c.polygon, objects);
+        }
+        for a in &l.intersections {
+            push(&a.polygon, vec![map_object(a.id, MapObjectType::Intersection, &simplified(&a.polygon))]);
+        }
+        for a in &l.carpark_areas {
+            push(&a.polygon, vec![map_object(a.id, MapObjectType::CarparkArea, &simplified(&a.polygon))]);
+        }
+        Self { groups }
+    }
+
+    /// The objects whose selecting polygon lies within [`MAP_RADIUS`] of `center`.
+    fn near(&self, center: Point2) -> Vec<MapObject> {
+        let mut out = Vec::new();
+        for g in &self.groups {
+            let outside = (g.lo.x - center.x).max(center.x - g.hi.x).max(g.lo.y - center.y).max(center.y - g.hi.y);
+            if outside > MAP_RADIUS || polygon_distance(center, &g.selector) > MAP_RADIUS {
+                continue;
+            }
+            out.extend(g.objects.iter().cloned());
+        }
+        out
+    }
+}
+
+/// Distance from `p` to a polygon (0 inside or on it).
+fn polygon_distance(p: Point2, poly: &Polygon) -> f64 {
+    if poly.covers(p) {
+        return 0.0;
+    }
+    let r = &poly.exterior;
+    let seg = |a: Point2, b: Point2| {
+        let d = b - a;
+        let len2 = d.dot(d);
+        let t = if len2 > 0.0 { ((p - a).dot(d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        p.distance(a + d * t)
+    };
+    (0..r.len()).map(|i| seg(r[i], r[(i + 1) % r.len()])).fold(f64::INFINITY, f64::min)
+}
 
 /// Counters of what the expert did (diagnostics and tests).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -53,6 +155,8 @@ pub struct PdmExpertStats {
     pub plans: u64,
     /// Steps the guard shortened.
     pub guarded_steps: u64,
+    /// Steps braked harder than PDM-Closed's plan because the rule layer's IDM asked for it.
+    pub capped_steps: u64,
     /// Steps the rule-based expert drove because PDM-Closed could not plan.
     pub fallback_steps: u64,
 }
@@ -71,6 +175,8 @@ pub struct PdmClosedExpert {
     /// The full 11-float state of the ego as last tracked (steering, yaw rate, …).
     state: Option<State>,
     stats: PdmExpertStats,
+    /// Built on the first plan.
+    drivable: Option<DrivableCache>,
 }
 
 impl PdmClosedExpert {
@@ -93,6 +199,7 @@ impl PdmClosedExpert {
             planned_lane_change: false,
             state: None,
             stats: PdmExpertStats::default(),
+            drivable: None,
         }
     }
 
@@ -140,6 +247,7 @@ impl PdmClosedExpert {
             }
             ds += CENTERLINE_STEP;
         }
+        let points = simplify_polyline(&points, SIMPLIFY_TOLERANCE);
         let n = points.len();
         (0..n)
             .map(|i| {
@@ -167,7 +275,7 @@ impl PdmClosedExpert {
         limit.max(0.5)
     }
 
-    fn input(&self, view: &WorldView<'_>, d: &Decision, state: &State) -> PdmClosedInput {
+    fn input(&mut self, view: &WorldView<'_>, d: &Decision, state: &State) -> PdmClosedInput {
         let map = view.map;
         let pose = view.ego.pose;
         let center = PACIFICA.footprint(pose).center.position();
@@ -181,7 +289,7 @@ impl PdmClosedExpert {
         PdmClosedInput {
             t0_us: (view.t * 1e6).round() as i64,
             ego: *state,
-            map: drivable_objects(&map.map, center),
+            map: self.drivable.get_or_insert_with(|| DrivableCache::new(&map.map)).near(center),
             route_lane_ids: route_lanes.iter().map(|id| id.to_string()).collect(),
             centerline: self.centerline(map, view.ego.speed),
             speed_limit_mps: Some(self.speed_limit(map, d)),
@@ -257,23 +365,51 @@ impl EgoDriver for PdmClosedExpert {
         let from = view.ego.pose;
         let step = Point2::new(next[idx::X] - from.x, next[idx::Y] - from.y);
         let forward = step.dot(from.direction());
-        let limit = [d.hit.map(|h| h.gap - GUARD_GAP), d.stop]
-            .into_iter()
-            .flatten()
-            .fold(f64::INFINITY, f64::min)
-            .max(0.0);
+        let limit =
+            [d.hit.map(|h| h.gap - GUARD_GAP), d.stop].into_iter().flatten().fold(f64::INFINITY, f64::min).max(0.0);
         let mut speed = next[idx::VX].max(0.0);
-        if forward <= 0.0 || forward > limit {
-            let f = if forward <= 0.0 { 0.0 } else { limit / forward };
+        // Cap: when the rule layer's IDM (towards its stop point or the nearest body in its corridor, which is
+        // wider than PDM-Closed's) brakes harder than the plan, the ego brakes as the rule-based expert would:
+        // jerk-limited while comfortable, up to MAX_DECEL in an emergency.
+        let a_plan = (speed - v) / dt;
+        let a_idm = self.rule.idm_accel(&d);
+        let a_rule = if a_idm < -COMFORT_DECEL {
+            a_idm.max(-MAX_DECEL)
+        } else {
+            a_idm.max(view.ego.acceleration.min(0.0) - 5.0 * dt)
+        };
+        if a_rule < 0.0 && a_rule < a_plan - 0.3 && forward > 0.0 {
+            let v_target = (v + a_rule * dt).max(0.0);
+            let ds = if v + a_rule * dt >= 0.0 { (v + v_target) / 2.0 * dt } else { v * v / (2.0 * -a_rule) };
+            if ds < forward {
+                let f = ds / forward;
+                next[idx::X] = from.x + step.x * f;
+                next[idx::Y] = from.y + step.y * f;
+                next[idx::HEADING] =
+                    normalize_angle(from.heading + normalize_angle(next[idx::HEADING] - from.heading) * f);
+            }
+            speed = v_target.min(speed);
+            self.stats.capped_steps += 1;
+            self.plan.clear();
+        }
+        let step = Point2::new(next[idx::X] - from.x, next[idx::Y] - from.y);
+        let forward = step.dot(from.direction());
+        if forward < 0.0 {
+            // Never backwards (the bicycle model moves with the old speed, so from a standstill the first step
+            // does not move at all but gains speed: that speed is kept).
+            next[idx::X] = from.x;
+            next[idx::Y] = from.y;
+            next[idx::HEADING] = from.heading;
+        } else if forward > limit {
+            // Never past the stop point or into the body ahead.
+            let f = limit / forward;
             next[idx::X] = from.x + step.x * f;
             next[idx::Y] = from.y + step.y * f;
             next[idx::HEADING] = normalize_angle(from.heading + normalize_angle(next[idx::HEADING] - from.heading) * f);
-            speed = speed.min(forward.max(0.0) * f / dt);
-            if f < 1.0 {
-                self.stats.guarded_steps += 1;
-                // Replan from the state the guard left.
-                self.plan.clear();
-            }
+            speed = speed.min(limit / dt);
+            self.stats.guarded_steps += 1;
+            // Replan from the state the guard left.
+            self.plan.clear();
         }
         let acceleration = (speed - v) / dt;
         next[idx::VX] = speed;

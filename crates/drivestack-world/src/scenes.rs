@@ -200,6 +200,7 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
         traffic_lights,
         roadblock_ids: route,
         images: Default::default(),
+        teacher_images: Default::default(),
     };
     (frame, info)
 }

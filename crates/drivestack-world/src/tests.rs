@@ -104,7 +104,12 @@ fn scenes_are_cut_like_navsim() {
     let w = big_world();
     let log = &w.logs[0];
     let s = &log.scenes[0];
-    assert_eq!((s.num_history_frames, s.num_future_frames, s.frames.len()), (4, 8, 12));
+    assert_eq!((s.num_history_frames, s.num_future_frames, s.frames.len()), (4, 10, 14));
+    // The trajectory is the first 8 future poses (4 s), not all 10.
+    let t = s.future_trajectory();
+    assert_eq!(t.poses.len(), 8);
+    let origin = s.current_frame().ego.pose;
+    assert_eq!(t.poses[7], origin.relative(s.frames[s.current_index() + 8].ego.pose));
     assert_eq!(s.cameras.len(), drivestack_scene::navsim_rig().len());
     assert_eq!(s.token, s.current_frame().token);
     for f in &s.frames {
@@ -287,4 +292,29 @@ fn generation_speed() {
     eprintln!("{n} scenes in {secs:.2} s ({:.0} scenes/s)", n as f64 / secs);
     assert!(n >= 1000);
     assert!(secs < 30.0);
+}
+
+#[test]
+fn eight_future_frames_and_the_rule_based_expert_remain_available() {
+    let cfg = WorldConfig {
+        log_duration_s: 20.0,
+        num_future_frames: 8,
+        expert: ExpertKind::RuleBased,
+        ..WorldConfig::default()
+    };
+    let rule = generate_log(&cfg, 11, 0).expect("generates");
+    let s = &rule.scenes[0];
+    assert_eq!((s.num_future_frames, s.frames.len()), (8, 12));
+    assert_eq!(s.future_trajectory().poses.len(), 8);
+    // Same seed, same frames, but 10-frame windows: two scenes fewer per log, same current frames.
+    let long = generate_log(&WorldConfig { num_future_frames: 10, ..cfg.clone() }, 11, 0).expect("generates");
+    assert_eq!(long.frames, rule.frames);
+    assert_eq!(long.scenes.len() + 2, rule.scenes.len());
+    assert_eq!(long.scenes[0].frames[..12], rule.scenes[0].frames[..]);
+    // The expert drives the log: PDM-Closed moves the ego differently from the rule-based expert.
+    let pdm = generate_log(&WorldConfig { expert: ExpertKind::PdmClosed, ..cfg }, 11, 0).expect("generates");
+    let ego = |l: &GeneratedLog| l.scenes.iter().map(|s| s.current_frame().ego.pose).collect::<Vec<_>>();
+    assert_ne!(ego(&pdm), ego(&rule));
+    assert_eq!(pdm.violations, Violations::default(), "{:?}", pdm.violations);
+    assert_eq!(rule.violations, Violations::default(), "{:?}", rule.violations);
 }

@@ -55,7 +55,7 @@ pub struct DemoArgs {
 
 #[derive(Debug, Args)]
 pub struct GenerateArgs {
-    /// Output dataset directory (must be empty or absent unless --force).
+    /// Output dataset directory: created, or updated in place when it already holds a dataset (see --force).
     #[arg(long)]
     pub out: PathBuf,
     /// Number of logs (each a continuous simulation; log i drives on map i % maps of the config).
@@ -67,12 +67,33 @@ pub struct GenerateArgs {
     /// World configuration (TOML); defaults are documented in configs/world.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Replace an existing non-empty output directory.
+    /// Replace everything in an existing output directory. Without it, an existing dataset is updated in place:
+    /// maps and scenes are rewritten, valid images are kept and missing or corrupt ones are rendered again.
     #[arg(long)]
     pub force: bool,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Images to write: photo-style sensor images, teacher renders, both, or none.
+    #[arg(long, value_enum, default_value_t = crate::commands::generate::ImageSet::All)]
+    pub images: crate::commands::generate::ImageSet,
+    /// Size of the photo-style images, WIDTHxHEIGHT.
+    #[arg(long, default_value = "480x270", value_parser = crate::commands::generate::parse_size)]
+    pub photo_size: (u32, u32),
+    /// Size of the teacher renders, WIDTHxHEIGHT (RAP's 1920 x 1120 aspect by default).
+    #[arg(long, default_value = "512x300", value_parser = crate::commands::generate::parse_size)]
+    pub teacher_size: (u32, u32),
+    /// Cameras of the photo-style images, comma-separated (default: all 8).
+    #[arg(long, value_delimiter = ',', value_parser = crate::commands::generate::parse_camera)]
+    pub cameras: Vec<drivestack_scene::CameraName>,
+    /// Cameras of the teacher renders, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "CAM_F0",
+        value_parser = crate::commands::generate::parse_camera
+    )]
+    pub teacher_cameras: Vec<drivestack_scene::CameraName>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -38,7 +38,17 @@ fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 }
 
 fn generate(dir: &Path, logs: usize, seed: u64) {
-    ok(&["generate", "--out", dir.to_str().unwrap(), "--logs", &logs.to_string(), "--seed", &seed.to_string()]);
+    ok(&[
+        "generate",
+        "--out",
+        dir.to_str().unwrap(),
+        "--logs",
+        &logs.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--images",
+        "none",
+    ]);
 }
 
 #[test]

@@ -35,10 +35,11 @@ fn busiest_split(dir: &Path) -> (String, u64) {
 fn dataset_scores_expert_above_constant_velocity_and_writes_navsim_csv() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    ok(&["generate", "--out", ds.to_str().unwrap(), "--logs", "2", "--seed", "5"]);
+    ok(&["generate", "--out", ds.to_str().unwrap(), "--logs", "2", "--seed", "5", "--images", "none"]);
     let (split, n) = busiest_split(&ds);
     assert!(n > 0);
     let mut scores = Vec::new();
+    let mut pdms = Vec::new();
     for planner in ["expert", "constant-velocity", "pdm-closed"] {
         let csv = tmp.path().join(format!("{planner}.csv"));
         let out = ok(&[
@@ -74,7 +75,12 @@ fn dataset_scores_expert_above_constant_velocity_and_writes_navsim_csv() {
         let epdms = v["epdms"].as_f64().unwrap();
         assert!((mean - epdms).abs() < 1e-9, "{planner}: {mean} vs {epdms}");
         scores.push(epdms);
+        // The world cuts navtest scenes (10 future frames): every scene has 5 s of agent futures for v1.
+        assert_eq!(v["scored_v1"].as_u64(), Some(n), "{planner}: {out}");
+        pdms.push(v["pdms_v1"].as_f64().expect("PDMS v1"));
     }
+    println!("PDMS expert {:.3}, constant velocity {:.3}, PDM-Closed {:.3}", pdms[0], pdms[1], pdms[2]);
+    assert!(pdms[0] > pdms[1] + 0.05, "PDMS expert {} vs constant velocity {}", pdms[0], pdms[1]);
     println!("EPDMS expert {:.3}, constant velocity {:.3}, PDM-Closed {:.3}", scores[0], scores[1], scores[2]);
     assert!(scores[0] > 0.8, "expert EPDMS {}", scores[0]);
     assert!(scores[0] > scores[1] + 0.1, "expert {} vs constant velocity {}", scores[0], scores[1]);

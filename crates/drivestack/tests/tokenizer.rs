@@ -27,7 +27,7 @@ fn s(p: &Path) -> &str {
 fn fit_is_deterministic_and_eval_reports_reconstruction_and_pdms() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let data = tmp.path().join("world");
-    ok(&["generate", "--out", s(&data), "--logs", "3", "--seed", "5"]);
+    ok(&["generate", "--out", s(&data), "--logs", "3", "--seed", "5", "--images", "none"]);
     let (a, b) = (tmp.path().join("cb_a"), tmp.path().join("cb_b"));
     for out in [&a, &b] {
         ok(&["tokenizer", "fit", "--dataset", s(&data), "--out", s(out), "--scales", "16", "--codes", "32"]);

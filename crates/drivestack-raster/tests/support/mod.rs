@@ -189,6 +189,7 @@ pub fn scene() -> Scene {
                 ],
                 roadblock_ids: vec![1, 3],
                 images: Default::default(),
+                teacher_images: Default::default(),
             }
         })
         .collect();

@@ -329,6 +329,11 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
             for (cam, img) in &f.images {
                 images.entry(img.clone()).or_insert_with(|| (rel.clone(), format!("scene.frames[{i}].images.{cam}")));
             }
+            for (cam, img) in &f.teacher_images {
+                images
+                    .entry(img.clone())
+                    .or_insert_with(|| (rel.clone(), format!("scene.frames[{i}].teacher_images.{cam}")));
+            }
         }
     }
     if let (Some(m), true) = (c.manifest.clone(), all_scenes_parsed) {
@@ -382,7 +387,7 @@ pub fn check(dir: impl AsRef<Path>) -> CheckReport {
 }
 
 /// What is wrong with an image's bytes, judged by its signature and trailer (no decoding).
-fn image_problem(bytes: &[u8], expected: Option<ImageKind>) -> Option<String> {
+pub(crate) fn image_problem(bytes: &[u8], expected: Option<ImageKind>) -> Option<String> {
     if bytes.is_empty() {
         return Some("empty image file".into());
     }

@@ -93,3 +93,12 @@ pub fn scene_rel_path(log_name: &str, token: &str) -> String {
 pub fn image_rel_path(log_name: &str, camera: CameraName, frame_token: &str, ext: &str) -> String {
     format!("sensors/{log_name}/{}/{frame_token}.{ext}", camera.as_str())
 }
+
+/// Suffix of the camera directory of teacher renders: `CAM_F0` → `CAM_F0_teacher`.
+pub const TEACHER_DIR_SUFFIX: &str = "_teacher";
+
+/// `sensors/<log>/<CAM_X>_teacher/<frame token>.<ext>`: a teacher render (RAP-style rasterized twin) of a camera,
+/// referenced by `Frame::teacher_images`.
+pub fn teacher_image_rel_path(log_name: &str, camera: CameraName, frame_token: &str, ext: &str) -> String {
+    format!("sensors/{log_name}/{}{TEACHER_DIR_SUFFIX}/{frame_token}.{ext}", camera.as_str())
+}

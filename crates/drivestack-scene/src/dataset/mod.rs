@@ -9,7 +9,11 @@
 //! DIR/maps/<map name>.json                          one MapLayers per map, stored once
 //! DIR/scenes/<log name>/<scene token>.json          one Scene per file
 //! DIR/sensors/<log name>/<CAM_X>/<frame token>.png  sensor images (.png or .jpg), referenced by `Frame::images`
+//! DIR/sensors/<log name>/<CAM_X>_teacher/<token>.png teacher renders, referenced by `Frame::teacher_images`
 //! ```
+//!
+//! [`DatasetWriter::update`] rewrites a dataset in place but keeps `sensors/`: images whose bytes still match
+//! the previous manifest can be taken over ([`DatasetWriter::reuse_image`]) instead of being rendered again.
 //!
 //! A directory without `manifest.json` is an incomplete dataset: the writer writes the manifest only in
 //! [`DatasetWriter::finish`], after every other file, so an interrupted generation never looks complete.
@@ -58,12 +62,13 @@ pub use check::{check, CheckReport, Problem};
 pub use error::DatasetError;
 pub use fsutil::fnv1a64;
 pub use manifest::{
-    image_rel_path, map_rel_path, scene_rel_path, Counts, FileEntry, LogEntry, Manifest, MANIFEST_FILE,
+    image_rel_path, map_rel_path, scene_rel_path, teacher_image_rel_path, Counts, FileEntry, LogEntry, Manifest,
+    MANIFEST_FILE, TEACHER_DIR_SUFFIX,
 };
 pub use reader::Dataset;
 pub use stats::{stats, AgentCount, DatasetStats, SpeedBin};
 pub use validate::is_safe_name;
-pub use writer::DatasetWriter;
+pub use writer::{DatasetWriter, ImageRole};
 
 /// The format version this build writes and reads.
 pub const FORMAT_VERSION: u32 = 1;

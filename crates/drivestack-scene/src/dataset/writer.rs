@@ -1,10 +1,12 @@
 //! The dataset writer: atomic files, usable from many threads, the manifest last.
 
-use super::envelope::{manifest_bytes, map_bytes, scene_bytes};
+use super::check::image_problem;
+use super::envelope::{manifest_bytes, map_bytes, parse_manifest, scene_bytes};
 use super::error::DatasetError;
-use super::fsutil::{atomic_write, checksum_hex, create_dir_all, sync_dir, TMP_SUFFIX};
+use super::fsutil::{atomic_write, checksum_hex, create_dir_all, read, sync_dir, TMP_SUFFIX};
 use super::manifest::{
-    image_rel_path, map_rel_path, scene_rel_path, Counts, FileEntry, LogEntry, Manifest, MANIFEST_FILE,
+    image_rel_path, map_rel_path, scene_rel_path, teacher_image_rel_path, Counts, FileEntry, LogEntry, Manifest,
+    MANIFEST_FILE,
 };
 use super::validate::{is_safe_name, map_problems, scene_problems};
 use super::{Result, DATASET_FORMAT, FORMAT_VERSION};
@@ -26,6 +28,36 @@ pub struct DatasetWriter {
     generator: serde_json::Value,
     seed: Option<u64>,
     book: Mutex<Book>,
+    /// Set by [`DatasetWriter::update`]: `sensors/` was kept and its images may be reused.
+    kept: Option<Kept>,
+}
+
+/// What an update knows about the images it kept.
+#[derive(Debug)]
+struct Kept {
+    /// The previous manifest's image entries, when that manifest parsed and had the same generator and seed;
+    /// empty otherwise.
+    previous: BTreeMap<String, FileEntry>,
+    /// Whether a previous manifest existed. Without one (an interrupted generation) an image is judged by its
+    /// signature and trailer alone.
+    had_manifest: bool,
+}
+
+/// Which image set of a frame: the sensor image (`Frame::images`) or the teacher render (`Frame::teacher_images`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageRole {
+    Sensor,
+    Teacher,
+}
+
+impl ImageRole {
+    /// The image's path relative to the dataset root.
+    pub fn rel_path(self, log_name: &str, camera: CameraName, frame_token: &str, ext: &str) -> String {
+        match self {
+            ImageRole::Sensor => image_rel_path(log_name, camera, frame_token, ext),
+            ImageRole::Teacher => teacher_image_rel_path(log_name, camera, frame_token, ext),
+        }
+    }
 }
 
 #[derive(Debug, Default)]
@@ -74,10 +106,68 @@ impl DatasetWriter {
                 Self::clear(&dir)?;
             }
         }
+        Self::start(dir, generator, seed)
+    }
+
+    /// Creates `maps/` and `scenes/` and the writer.
+    fn start(dir: PathBuf, generator: serde_json::Value, seed: Option<u64>) -> Result<DatasetWriter> {
         create_dir_all(&dir.join("maps"))?;
         create_dir_all(&dir.join("scenes"))?;
         let dirs = [dir.clone(), dir.join("maps"), dir.join("scenes")].into_iter().collect();
-        Ok(DatasetWriter { dir, generator, seed, book: Mutex::new(Book { dirs, ..Book::default() }) })
+        Ok(DatasetWriter { dir, generator, seed, book: Mutex::new(Book { dirs, ..Book::default() }), kept: None })
+    }
+
+    /// Rewrites the dataset in `dir` in place, keeping its images: like [`DatasetWriter::create`] with
+    /// `overwrite`, except that `sensors/` stays. Images can then be taken over with
+    /// [`DatasetWriter::reuse_image`]; [`DatasetWriter::finish`] deletes every file under `sensors/` that was
+    /// neither reused nor written. An absent or empty `dir` is simply created. A non-empty `dir` that holds none
+    /// of a dataset's names (`manifest.json`, `maps/`, `scenes/`, `sensors/`) is refused, so that an update never
+    /// takes over an unrelated directory.
+    ///
+    /// Reuse is judged against the previous manifest, read before it is deleted: an image is reused when its size
+    /// and checksum match the entry there, and that manifest's `generator` and `seed` equal the new ones (a
+    /// different configuration may draw different pictures under the same names). Without a previous manifest
+    /// (an interrupted run) an image is reused when it passes the signature and trailer check of [`super::check`].
+    pub fn update(dir: impl AsRef<Path>, generator: serde_json::Value, seed: Option<u64>) -> Result<DatasetWriter> {
+        let dir = dir.as_ref().to_path_buf();
+        let non_empty = dir.exists() && {
+            let mut entries = fs::read_dir(&dir).map_err(|e| DatasetError::io(&dir, e))?;
+            entries.next().is_some()
+        };
+        if !non_empty {
+            return Self::create(dir, generator, seed, false);
+        }
+        if !OWNED.iter().any(|n| dir.join(n).exists()) {
+            return Err(DatasetError::NotEmpty { path: dir });
+        }
+        let manifest_path = dir.join(MANIFEST_FILE);
+        let had_manifest = manifest_path.exists();
+        let previous = if had_manifest {
+            // A manifest that does not parse reuses nothing (every image is rendered again).
+            match read(&manifest_path).and_then(|b| parse_manifest(&manifest_path, &b)) {
+                Ok(m) if m.generator == generator && m.seed == seed => {
+                    m.files.into_iter().filter(|(k, _)| k.starts_with("sensors/")).collect()
+                }
+                _ => BTreeMap::new(),
+            }
+        } else {
+            BTreeMap::new()
+        };
+        for name in OWNED.iter().filter(|n| **n != "sensors") {
+            let p = dir.join(name);
+            let r = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
+            match r {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(DatasetError::io(p, e)),
+            }
+            if *name == MANIFEST_FILE {
+                sync_dir(&dir)?;
+            }
+        }
+        let mut w = Self::start(dir, generator, seed)?;
+        w.kept = Some(Kept { previous, had_manifest });
+        Ok(w)
     }
 
     fn clear(dir: &Path) -> Result<()> {
@@ -217,12 +307,36 @@ impl DatasetWriter {
     /// value to put in `Frame::images`. Scenes that share a frame may write its image again: identical bytes are
     /// accepted (and not rewritten), different bytes are refused.
     pub fn write_image(&self, log_name: &str, camera: CameraName, frame_token: &str, bytes: &[u8]) -> Result<String> {
+        self.write_role_image(ImageRole::Sensor, log_name, camera, frame_token, bytes)
+    }
+
+    /// [`DatasetWriter::write_image`] for a teacher render: `sensors/<log>/<CAM_X>_teacher/<frame token>.<ext>`,
+    /// the value to put in `Frame::teacher_images`.
+    pub fn write_teacher_image(
+        &self,
+        log_name: &str,
+        camera: CameraName,
+        frame_token: &str,
+        bytes: &[u8],
+    ) -> Result<String> {
+        self.write_role_image(ImageRole::Teacher, log_name, camera, frame_token, bytes)
+    }
+
+    /// Writes an image of either role.
+    pub fn write_role_image(
+        &self,
+        role: ImageRole,
+        log_name: &str,
+        camera: CameraName,
+        frame_token: &str,
+        bytes: &[u8],
+    ) -> Result<String> {
         let ext = match image_kind(bytes) {
             Some(ImageKind::Png) => "png",
             Some(ImageKind::Jpeg) => "jpg",
             None => "bin",
         };
-        let rel = image_rel_path(log_name, camera, frame_token, ext);
+        let rel = role.rel_path(log_name, camera, frame_token, ext);
         let path = self.dir.join(&rel);
         if ext == "bin" {
             return Err(DatasetError::invalid(path, "", "neither a PNG nor a JPEG (by the file signature)"));
@@ -235,6 +349,81 @@ impl DatasetWriter {
         self.book().dirs.insert(self.dir.join("sensors"));
         self.write_file(rel.clone(), bytes, true)?;
         Ok(rel)
+    }
+
+    /// Takes over an image kept by [`DatasetWriter::update`] when it is valid (see there), recording it in the
+    /// manifest as if it had been written; returns its path relative to the dataset root, or `None` when it must
+    /// be written again (missing, corrupt, changed, or this writer is not an update). `ext` is `png` or `jpg`.
+    pub fn reuse_image(
+        &self,
+        role: ImageRole,
+        log_name: &str,
+        camera: CameraName,
+        frame_token: &str,
+        ext: &str,
+    ) -> Result<Option<String>> {
+        let Some(kept) = &self.kept else { return Ok(None) };
+        if !is_safe_name(log_name) || !is_safe_name(frame_token) || !matches!(ext, "png" | "jpg") {
+            return Ok(None);
+        }
+        let rel = role.rel_path(log_name, camera, frame_token, ext);
+        let path = self.dir.join(&rel);
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(DatasetError::io(path, e)),
+        };
+        let entry = FileEntry { bytes: bytes.len() as u64, fnv1a64: checksum_hex(&bytes) };
+        let expected = if ext == "png" { ImageKind::Png } else { ImageKind::Jpeg };
+        let valid = if kept.had_manifest {
+            kept.previous.get(&rel) == Some(&entry) && image_problem(&bytes, Some(expected)).is_none()
+        } else {
+            image_problem(&bytes, Some(expected)).is_none()
+        };
+        if !valid {
+            return Ok(None);
+        }
+        let mut book = self.book();
+        if let Some((prev, _)) = book.files.get(&rel) {
+            return if *prev == entry {
+                Ok(Some(rel))
+            } else {
+                Err(DatasetError::invalid(&path, "", "written twice with different content"))
+            };
+        }
+        book.files.insert(rel.clone(), (entry, true));
+        if let Some(parent) = path.parent() {
+            book.dirs.insert(parent.to_path_buf());
+        }
+        book.dirs.insert(self.dir.join("sensors"));
+        Ok(Some(rel))
+    }
+
+    /// Deletes the files under `sensors/` that this writer neither wrote nor reused (an update's leftovers).
+    fn remove_stale_sensors(dir: &Path, files: &BTreeMap<String, FileEntry>) -> Result<()> {
+        let root = dir.join("sensors");
+        let mut stack = vec![root];
+        while let Some(d) = stack.pop() {
+            let entries = match fs::read_dir(&d) {
+                Ok(e) => e,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                Err(e) => return Err(DatasetError::io(d, e)),
+            };
+            for entry in entries {
+                let entry = entry.map_err(|e| DatasetError::io(&d, e))?;
+                let p = entry.path();
+                let is_dir = entry.file_type().map_err(|e| DatasetError::io(&p, e))?.is_dir();
+                if is_dir {
+                    stack.push(p);
+                    continue;
+                }
+                let rel = p.strip_prefix(dir).map(|r| r.to_string_lossy().replace('\\', "/"));
+                if !rel.as_ref().is_ok_and(|r| files.contains_key(r)) {
+                    fs::remove_file(&p).map_err(|e| DatasetError::io(&p, e))?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Checks that every log's map was written, syncs the directories and writes `manifest.json` (atomically,
@@ -277,6 +466,9 @@ impl DatasetWriter {
             scenes += log.scenes.len();
             let tokens = log.scenes.into_iter().map(|(_, t)| t).collect();
             logs.insert(name, LogEntry { map: log.map, split: log.split, scenes: tokens });
+        }
+        if self.kept.is_some() {
+            Self::remove_stale_sensors(&self.dir, &files)?;
         }
         let images = files.keys().filter(|k| k.starts_with("sensors/")).count();
         let manifest = Manifest {

@@ -11,6 +11,7 @@ mod polygon;
 mod polyline;
 mod se2;
 mod se3;
+mod simplify;
 
 pub use angle::{interpolate_heading, normalize_angle, principal_value, unwrap_angles};
 pub use index::{IndexedPolygon, PolygonIndex};
@@ -20,3 +21,4 @@ pub use polygon::{segments_intersect, Polygon, Ring};
 pub use polyline::{Polyline, PolylineProjection};
 pub use se2::Pose2;
 pub use se3::{Mat3, Pose3, Quaternion};
+pub use simplify::{simplify_polyline, simplify_ring};

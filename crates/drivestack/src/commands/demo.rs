@@ -1,12 +1,14 @@
 //! `drivestack demo`: the whole pipeline on the embedded default, as far as it exists. For now: generate a
-//! small synthetic world, check it, print its statistics and draw a few scenes (one per situation where
-//! possible) with a contact sheet and a short report.
+//! small synthetic world, check it, print its statistics, score the expert, constant-velocity and PDM-Closed
+//! plans on its test split with EPDMS, and draw a few scenes (bird's-eye views, one per situation where
+//! possible, and the front camera as teacher render and photo) with a contact sheet and a short report.
 
-use crate::cli::DemoArgs;
+use crate::cli::{DemoArgs, Metric, Planner, ScoreArgs};
 use crate::commands::generate::{simulate, write_atomic, write_world};
 use anyhow::{bail, Context, Result};
-use drivestack_raster::{grid, render_scene_bev, save_png, BevPlotOptions};
+use drivestack_raster::{grid, render_camera, render_scene_bev, save_png, BevPlotOptions, CameraStyle};
 use drivestack_scene::dataset;
+use drivestack_scene::CameraName;
 use drivestack_scene::{Map, Scene, Situation};
 use drivestack_world::{summarize, WorldConfig};
 use std::collections::BTreeSet;
@@ -48,7 +50,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     let data_dir = out.join("dataset");
     let t0 = std::time::Instant::now();
 
-    println!("[1/4] generating a synthetic world: {} logs, seed {}", args.logs, args.seed);
+    println!("[1/5] generating a synthetic world: {} logs, seed {}", args.logs, args.seed);
     let world = simulate(&cfg, args.seed, args.logs, true)?;
     let manifest = write_world(&world, &cfg, args.seed, &data_dir, true)?;
     println!(
@@ -60,7 +62,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         t0.elapsed().as_secs_f64()
     );
 
-    println!("[2/4] checking the dataset");
+    println!("[2/5] checking the dataset");
     let report = dataset::check(&data_dir);
     println!("      {}", report.to_string().lines().last().unwrap_or_default());
     if !report.is_ok() {
@@ -68,7 +70,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         bail!("the generated dataset in {} has problems (listed above)", data_dir.display());
     }
 
-    println!("[3/4] statistics");
+    println!("[3/5] statistics");
     let stats = dataset::stats(&data_dir)?;
     let world_stats = summarize(world.scenes());
     let violations = world.violations();
@@ -76,7 +78,26 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     println!("{stats_text}");
     write_atomic(&out.join("stats.txt"), stats_text.as_bytes())?;
 
-    println!("[4/4] drawing scenes");
+    println!("[4/5] scoring plans on the test split (EPDMS, NAVSIM v2)");
+    for planner in [Planner::Expert, Planner::ConstantVelocity, Planner::PdmClosed] {
+        println!("      planner: {planner:?}");
+        let csv = out.join(format!("scores_{planner:?}.csv").to_lowercase());
+        crate::commands::score::run(&ScoreArgs {
+            cache: None,
+            prev: None,
+            metric: Metric::V2,
+            no_human_filter: false,
+            trajectories: None,
+            json: false,
+            states: false,
+            dataset: Some(data_dir.clone()),
+            split: "test".to_string(),
+            planner,
+            csv: Some(csv),
+        })?;
+    }
+
+    println!("[5/5] drawing scenes");
     let maps: Vec<Map> = world.maps.iter().cloned().map(Map::new).collect();
     let map_of = |name: &str| maps.iter().find(|m| m.layers.name == name);
     let scenes: Vec<&Scene> = world.scenes().collect();
@@ -105,6 +126,22 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         println!("      {}", file.display());
         let _ = writeln!(report_md, "![{label}]({})\n", file.file_name().and_then(|f| f.to_str()).unwrap_or_default());
         images.push(image);
+    }
+    // The first picked scene's front camera, as the teacher render (what Render-Teacher Alignment uses) and as
+    // the photo-style image the model sees.
+    if let Some(scene) = scenes.first() {
+        if let (Some(map), Some(cam)) = (map_of(&scene.map_name), scene.camera(CameraName::F0)) {
+            let size = (640, 373);
+            let teacher = render_camera(scene, map, cam, &CameraStyle::Teacher(Default::default()), size, 0);
+            let photo = render_camera(scene, map, cam, &CameraStyle::Photo(Default::default()), size, args.seed);
+            let file = out.join("teacher_vs_photo.png");
+            save_png(&file, &grid(&[teacher, photo], 2, 8))?;
+            println!("      {}", file.display());
+            let _ = writeln!(
+                report_md,
+                "Front camera, teacher render and photo style:\n\n![teacher vs photo](teacher_vs_photo.png)\n"
+            );
+        }
     }
     if !images.is_empty() {
         let sheet = grid(&images, 2, 8);

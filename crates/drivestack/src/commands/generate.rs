@@ -1,11 +1,24 @@
-//! `drivestack generate`: a synthetic world written as a dataset.
+//! `drivestack generate`: a synthetic world written as a dataset, with photo-style sensor images and teacher
+//! renders per frame.
+//!
+//! Images are rendered once per frame token (frames are shared by overlapping scenes) and referenced from every
+//! scene frame that shows that frame: photo-style images in `Frame::images`
+//! (`sensors/<log>/<CAM_X>/<frame token>.png`), teacher renders in `Frame::teacher_images`
+//! (`sensors/<log>/<CAM_X>_teacher/<frame token>.png`). Re-running on an existing dataset (without `--force`)
+//! updates it in place: maps and scenes are rewritten, images that still match the previous manifest are kept,
+//! missing or corrupt ones are rendered again (see `DatasetWriter::update`).
 
 use crate::cli::GenerateArgs;
-use anyhow::{bail, Context, Result};
-use drivestack_scene::dataset::{DatasetWriter, Manifest};
+use anyhow::{anyhow, bail, Context, Result};
+use drivestack_raster::{encode_png, CameraRenderer, CameraStyle, PhotoStyle, Weather};
+use drivestack_scene::dataset::{fnv1a64, DatasetWriter, ImageRole, Manifest};
+use drivestack_scene::{Camera, CameraName, Frame, Map, Scene};
 use drivestack_world::{generate_world, summarize, World, WorldConfig};
+use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -41,17 +54,161 @@ pub fn simulate(cfg: &WorldConfig, seed: u64, logs: usize, show_progress: bool) 
     Ok(world)
 }
 
-/// Writes a simulated world as a dataset (maps once, scenes by split) plus the resolved config.
+/// Which images `generate` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageSet {
+    None,
+    Photo,
+    Teacher,
+    All,
+}
+
+/// What images to render for every frame. Stored in the manifest's `generator` (so that an update never reuses
+/// images drawn under other options).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ImageOptions {
+    /// Cameras with a photo-style image (empty: none).
+    pub photo_cameras: Vec<CameraName>,
+    /// (width, height) of the photo-style images.
+    pub photo_size: (u32, u32),
+    /// Cameras with a teacher render (empty: none).
+    pub teacher_cameras: Vec<CameraName>,
+    /// (width, height) of the teacher renders.
+    pub teacher_size: (u32, u32),
+}
+
+/// Default photo size: 480 × 270 keeps NAVSIM's 16:9 at a quarter of 1920 × 1080 per side; photo shading cost
+/// grows with the pixel count (about 0.4 s per camera at 1920 × 1120).
+pub const DEFAULT_PHOTO_SIZE: (u32, u32) = (480, 270);
+/// Default teacher size: RAP's 1920 × 1120 aspect at 512 px wide.
+pub const DEFAULT_TEACHER_SIZE: (u32, u32) = (512, 300);
+
+impl ImageOptions {
+    /// No images (what `bench generate` and `demo` write).
+    pub fn none() -> Self {
+        ImageOptions {
+            photo_cameras: Vec::new(),
+            photo_size: DEFAULT_PHOTO_SIZE,
+            teacher_cameras: Vec::new(),
+            teacher_size: DEFAULT_TEACHER_SIZE,
+        }
+    }
+    /// The defaults of `drivestack generate`: photo images of all 8 cameras, a teacher render of CAM_F0.
+    pub fn default_images() -> Self {
+        ImageOptions {
+            photo_cameras: CameraName::ALL.to_vec(),
+            photo_size: DEFAULT_PHOTO_SIZE,
+            teacher_cameras: vec![CameraName::F0],
+            teacher_size: DEFAULT_TEACHER_SIZE,
+        }
+    }
+    /// Whether no image at all is written.
+    pub fn is_none(&self) -> bool {
+        self.photo_cameras.is_empty() && self.teacher_cameras.is_empty()
+    }
+    /// The options of the command line (`--images`, `--cameras`, `--teacher-cameras`, sizes). Cameras are
+    /// deduplicated and sorted so that equal sets compare equal.
+    pub fn from_args(args: &GenerateArgs) -> Self {
+        let norm = |v: &[CameraName]| -> Vec<CameraName> {
+            let mut v = v.to_vec();
+            v.sort();
+            v.dedup();
+            v
+        };
+        let photo = if args.cameras.is_empty() { Self::default_images().photo_cameras } else { norm(&args.cameras) };
+        let teacher = norm(&args.teacher_cameras);
+        let (photo_on, teacher_on) = match args.images {
+            ImageSet::None => (false, false),
+            ImageSet::Photo => (true, false),
+            ImageSet::Teacher => (false, true),
+            ImageSet::All => (true, true),
+        };
+        ImageOptions {
+            photo_cameras: if photo_on { photo } else { Vec::new() },
+            photo_size: args.photo_size,
+            teacher_cameras: if teacher_on { teacher } else { Vec::new() },
+            teacher_size: args.teacher_size,
+        }
+    }
+}
+
+/// How [`write_world_with`] treats an existing output directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WriteMode {
+    /// A new dataset; `overwrite` replaces an existing one entirely (`--force`).
+    Create { overwrite: bool },
+    /// Update in place: rewrite maps and scenes, keep valid images (`DatasetWriter::update`).
+    Update,
+}
+
+/// Image counts of one generation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ImageCounts {
+    /// Distinct frames that have images.
+    pub frames: usize,
+    /// Images rendered and written.
+    pub written: usize,
+    /// Valid images of a previous run taken over.
+    pub reused: usize,
+}
+
+/// Parses `WIDTHxHEIGHT` (both in 16 ..= 8192).
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("{s:?}: expected WIDTHxHEIGHT, e.g. 480x270"))?;
+    let parse = |v: &str| -> Result<u32, String> {
+        let n: u32 = v.trim().parse().map_err(|_| format!("{s:?}: {v:?} is not a whole number"))?;
+        if (16..=8192).contains(&n) {
+            Ok(n)
+        } else {
+            Err(format!("{s:?}: {n} is outside 16 ..= 8192"))
+        }
+    };
+    Ok((parse(w)?, parse(h)?))
+}
+
+/// Parses a camera name (`CAM_F0`, case-insensitive).
+pub fn parse_camera(s: &str) -> Result<CameraName, String> {
+    CameraName::parse(s.trim()).ok_or_else(|| {
+        let all: Vec<&str> = CameraName::ALL.iter().map(|c| c.as_str()).collect();
+        format!("{s:?} is not a camera; expected one of {}", all.join(", "))
+    })
+}
+
+/// Writes a simulated world as a dataset (maps once, scenes by split) plus the resolved config, without images.
 pub fn write_world(world: &World, cfg: &WorldConfig, seed: u64, dir: &Path, overwrite: bool) -> Result<Manifest> {
-    let generator = serde_json::json!({
+    let (manifest, _) =
+        write_world_with(world, cfg, seed, dir, WriteMode::Create { overwrite }, &ImageOptions::none(), false)?;
+    Ok(manifest)
+}
+
+/// Writes a simulated world as a dataset with the images of `images` (rendered per distinct frame, in
+/// parallel, with a progress bar when `show_progress`), plus the resolved config.
+pub fn write_world_with(
+    world: &World,
+    cfg: &WorldConfig,
+    seed: u64,
+    dir: &Path,
+    mode: WriteMode,
+    images: &ImageOptions,
+    show_progress: bool,
+) -> Result<(Manifest, ImageCounts)> {
+    let mut generator = serde_json::json!({
         "generator": "drivestack-world",
         "version": env!("CARGO_PKG_VERSION"),
         "logs": world.logs.len(),
         "seed": seed,
         "config": cfg,
     });
-    let writer = DatasetWriter::create(dir, generator, Some(seed), overwrite)?;
+    if !images.is_none() {
+        generator["images"] = serde_json::to_value(images)?;
+    }
+    let writer = match mode {
+        WriteMode::Create { overwrite } => DatasetWriter::create(dir, generator, Some(seed), overwrite)?,
+        WriteMode::Update => DatasetWriter::update(dir, generator, Some(seed))?,
+    };
     world.maps.par_iter().try_for_each(|m| writer.write_map(m))?;
+    let (frame_images, counts) = write_images(world, seed, &writer, images, show_progress)?;
     let split_of = |log: &str| -> &'static str {
         if world.splits.test.iter().any(|l| l == log) {
             "test"
@@ -63,11 +220,182 @@ pub fn write_world(world: &World, cfg: &WorldConfig, seed: u64, dir: &Path, over
     };
     world.logs.par_iter().try_for_each(|log| {
         let split = split_of(&log.log_name);
-        log.scenes.iter().try_for_each(|s| writer.write_scene(split, s))
+        log.scenes.iter().try_for_each(|s| {
+            if frame_images.is_empty() {
+                return writer.write_scene(split, s);
+            }
+            let mut s = s.clone();
+            for f in &mut s.frames {
+                if let Some(fi) = frame_images.get(&f.token) {
+                    f.images = fi.photo.clone();
+                    f.teacher_images = fi.teacher.clone();
+                }
+            }
+            writer.write_scene(split, &s)
+        })
     })?;
     let manifest = writer.finish()?;
     write_atomic(&dir.join(RESOLVED_CONFIG), cfg.to_toml().as_bytes())?;
-    Ok(manifest)
+    Ok((manifest, counts))
+}
+
+/// The image paths of one frame.
+#[derive(Debug, Default)]
+struct FrameImages {
+    photo: BTreeMap<CameraName, String>,
+    teacher: BTreeMap<CameraName, String>,
+}
+
+/// One distinct frame to render: its log, map and a scene that holds it.
+struct FrameJob<'a> {
+    log_name: &'a str,
+    map_index: usize,
+    scene: &'a Scene,
+    frame: &'a Frame,
+}
+
+/// Reused buffers of one rayon worker (fresh buffers per frame cost about 15× in page faults).
+#[derive(Default)]
+struct Renderers {
+    photo: CameraRenderer,
+    photo_out: Vec<RgbImage>,
+    teacher: CameraRenderer,
+    teacher_out: Vec<RgbImage>,
+}
+
+/// The seed of a frame's photo noise: derived from the frame token alone, so that a frame looks the same
+/// whichever scene it is rendered for and however the work is split.
+pub fn photo_seed(frame_token: &str) -> u64 {
+    fnv1a64(frame_token.as_bytes())
+}
+
+/// The look (time of day, weather, exposure) of a log's photos: drawn once per log from the world seed and the
+/// log name, so that consecutive frames of a log share their weather as a real drive would.
+pub fn log_weather(world_seed: u64, log_name: &str) -> Weather {
+    Weather::sample(fnv1a64(format!("{world_seed}/{log_name}").as_bytes()))
+}
+
+/// Renders (or reuses) the images of every distinct frame of the world. Returns frame token → paths.
+fn write_images(
+    world: &World,
+    seed: u64,
+    writer: &DatasetWriter,
+    opts: &ImageOptions,
+    show_progress: bool,
+) -> Result<(BTreeMap<String, FrameImages>, ImageCounts)> {
+    if opts.is_none() {
+        return Ok((BTreeMap::new(), ImageCounts::default()));
+    }
+    let mut jobs: BTreeMap<&str, FrameJob<'_>> = BTreeMap::new();
+    for log in &world.logs {
+        for scene in &log.scenes {
+            for frame in &scene.frames {
+                jobs.entry(frame.token.as_str()).or_insert(FrameJob {
+                    log_name: &log.log_name,
+                    map_index: log.map_index,
+                    scene,
+                    frame,
+                });
+            }
+        }
+    }
+    let jobs: Vec<FrameJob<'_>> = jobs.into_values().collect();
+    let maps: Vec<Map> = world.maps.par_iter().map(|m| Map::new(m.clone())).collect();
+    let weathers: BTreeMap<&str, Weather> =
+        world.logs.iter().map(|l| (l.log_name.as_str(), log_weather(seed, &l.log_name))).collect();
+    let bar = if show_progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>10} [{bar:40}] {pos}/{len} frames {elapsed_precise} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("images");
+    let results: Vec<(String, FrameImages, usize, usize)> = jobs
+        .par_iter()
+        .map_init(Renderers::default, |r, job| {
+            let map = maps.get(job.map_index).ok_or_else(|| anyhow!("log {} has no map", job.log_name))?;
+            let weather = weathers.get(job.log_name).cloned();
+            let out = frame_images(job, map, weather, writer, opts, r);
+            bar.inc(1);
+            out.map(|(fi, w, u)| (job.frame.token.clone(), fi, w, u))
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    let mut counts = ImageCounts { frames: results.len(), ..ImageCounts::default() };
+    let mut all = BTreeMap::new();
+    for (token, fi, written, reused) in results {
+        counts.written += written;
+        counts.reused += reused;
+        all.insert(token, fi);
+    }
+    Ok((all, counts))
+}
+
+/// The images of one frame: reuses valid files, renders the others. Returns the paths and the numbers written
+/// and reused.
+fn frame_images(
+    job: &FrameJob<'_>,
+    map: &Map,
+    weather: Option<Weather>,
+    writer: &DatasetWriter,
+    opts: &ImageOptions,
+    r: &mut Renderers,
+) -> Result<(FrameImages, usize, usize)> {
+    let token = job.frame.token.as_str();
+    // A one-frame scene: the renderers draw the current frame only, and this makes the picture independent of
+    // which scene the frame was taken from.
+    let scene = Scene {
+        token: token.to_string(),
+        log_name: job.log_name.to_string(),
+        map_name: job.scene.map_name.clone(),
+        num_history_frames: 1,
+        num_future_frames: 0,
+        frames: vec![job.frame.clone()],
+        cameras: job.scene.cameras.clone(),
+        situations: Vec::new(),
+    };
+    let mut fi = FrameImages::default();
+    let (mut written, mut reused) = (0, 0);
+    let photo_style = CameraStyle::Photo(PhotoStyle { weather, ..PhotoStyle::default() });
+    let teacher_style = CameraStyle::teacher();
+    let passes = [
+        (ImageRole::Sensor, &opts.photo_cameras, opts.photo_size, &photo_style),
+        (ImageRole::Teacher, &opts.teacher_cameras, opts.teacher_size, &teacher_style),
+    ];
+    for (role, names, size, style) in passes {
+        let mut todo: Vec<Camera> = Vec::new();
+        for cam in scene.cameras.iter().filter(|c| names.contains(&c.name)) {
+            match writer.reuse_image(role, job.log_name, cam.name, token, "png")? {
+                Some(rel) => {
+                    reused += 1;
+                    insert(&mut fi, role, cam.name, rel);
+                }
+                None => todo.push(cam.clone()),
+            }
+        }
+        if todo.is_empty() {
+            continue;
+        }
+        let (renderer, out) = match role {
+            ImageRole::Sensor => (&mut r.photo, &mut r.photo_out),
+            ImageRole::Teacher => (&mut r.teacher, &mut r.teacher_out),
+        };
+        renderer.render(&scene, map, &todo, style, size, photo_seed(token), out);
+        for (cam, img) in todo.iter().zip(out.iter()) {
+            let bytes = encode_png(img).with_context(|| format!("encoding {} of frame {token}", cam.name))?;
+            let rel = writer.write_role_image(role, job.log_name, cam.name, token, &bytes)?;
+            written += 1;
+            insert(&mut fi, role, cam.name, rel);
+        }
+    }
+    Ok((fi, written, reused))
+}
+
+fn insert(fi: &mut FrameImages, role: ImageRole, cam: CameraName, rel: String) {
+    match role {
+        ImageRole::Sensor => fi.photo.insert(cam, rel),
+        ImageRole::Teacher => fi.teacher.insert(cam, rel),
+    };
 }
 
 /// Writes a small file atomically (temporary name, fsync, rename).
@@ -83,9 +411,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
     let cfg = load_config(args.config.as_ref())?;
+    let images = ImageOptions::from_args(args);
+    let mode = if args.force { WriteMode::Create { overwrite: true } } else { WriteMode::Update };
     let t = std::time::Instant::now();
     let world = simulate(&cfg, args.seed, args.logs, !args.json)?;
-    let manifest = write_world(&world, &cfg, args.seed, &args.out, args.force)?;
+    let t_images = std::time::Instant::now();
+    let (manifest, counts) = write_world_with(&world, &cfg, args.seed, &args.out, mode, &images, !args.json)?;
+    let write_s = t_images.elapsed().as_secs_f64();
     let stats = summarize(world.scenes());
     let violations = world.violations();
     if args.json {
@@ -95,6 +427,8 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
                 "out": args.out,
                 "logs": manifest.counts.logs,
                 "scenes": manifest.counts.scenes,
+                "images": counts,
+                "write_seconds": write_s,
                 "seconds": t.elapsed().as_secs_f64(),
                 "stats": stats,
                 "violations": violations,
@@ -109,6 +443,13 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
             args.out.display(),
             t.elapsed().as_secs_f64()
         );
+        if !images.is_none() {
+            let rate = if write_s > 0.0 { counts.written as f64 / write_s } else { 0.0 };
+            println!(
+                "images of {} frames: {} written ({rate:.1} images/s), {} reused",
+                counts.frames, counts.written, counts.reused
+            );
+        }
         println!("{stats}");
     }
     Ok(ExitCode::SUCCESS)
@@ -117,6 +458,225 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use drivestack_scene::dataset::{check, Dataset};
+    use std::collections::BTreeSet;
+
+    /// A short 2-log world (fast in debug builds).
+    fn small_world() -> (WorldConfig, World) {
+        let cfg = WorldConfig { log_duration_s: 9.0, warmup_s: 2.0, maps: 1, ..WorldConfig::default() };
+        let world = simulate(&cfg, 5, 2, false).expect("the small world simulates");
+        (cfg, world)
+    }
+
+    /// Small images so that the test stays quick: photos of two cameras, a teacher render of CAM_F0.
+    fn small_images() -> ImageOptions {
+        ImageOptions {
+            photo_cameras: vec![CameraName::F0, CameraName::L0],
+            photo_size: (64, 36),
+            teacher_cameras: vec![CameraName::F0],
+            teacher_size: (64, 38),
+        }
+    }
+
+    /// Every file under `sensors/` with its bytes.
+    fn sensor_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+        let mut out = BTreeMap::new();
+        let mut stack = vec![dir.join("sensors")];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).expect("sensors/ is readable").flatten() {
+                let p = e.path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else {
+                    let rel = p.strip_prefix(dir).expect("under dir").to_string_lossy().replace('\\', "/");
+                    out.insert(rel, std::fs::read(&p).expect("readable"));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn images_are_written_checked_and_repaired_incrementally() {
+        let (cfg, world) = small_world();
+        let opts = small_images();
+        let tmp = tempfile::tempdir().expect("temp dir");
+        let dir = tmp.path().join("data");
+        let create = WriteMode::Create { overwrite: false };
+        let (manifest, counts) = write_world_with(&world, &cfg, 5, &dir, create, &opts, false).expect("writes");
+        let frames: BTreeSet<&str> = world.scenes().flat_map(|s| s.frames.iter().map(|f| f.token.as_str())).collect();
+        assert_eq!(manifest.counts.logs, 2);
+        assert_eq!(counts.frames, frames.len());
+        assert_eq!(counts.written, 3 * frames.len(), "2 photos and 1 teacher render per distinct frame");
+        assert_eq!(counts.reused, 0);
+        assert_eq!(manifest.counts.images, counts.written);
+        let report = check(&dir);
+        assert!(report.problems.is_empty(), "{report}");
+        assert_eq!(report.images_checked, counts.written);
+
+        // Every scene frame references its frame's images, which decode at the requested sizes.
+        let ds = Dataset::open(&dir).expect("opens");
+        let mut scenes = 0;
+        for s in world.scenes() {
+            let stored = ds.scene(&s.token).expect("scene reads");
+            for f in &stored.frames {
+                let photos: Vec<CameraName> = f.images.keys().copied().collect();
+                assert_eq!(photos, vec![CameraName::F0, CameraName::L0], "frame {}", f.token);
+                assert_eq!(f.teacher_images.keys().copied().collect::<Vec<_>>(), vec![CameraName::F0]);
+                assert_eq!(f.images[&CameraName::F0], format!("sensors/{}/CAM_F0/{}.png", s.log_name, f.token));
+                assert_eq!(
+                    f.teacher_images[&CameraName::F0],
+                    format!("sensors/{}/CAM_F0_teacher/{}.png", s.log_name, f.token)
+                );
+            }
+            scenes += 1;
+        }
+        assert!(scenes > 0);
+        let originals = sensor_files(&dir);
+        assert_eq!(originals.len(), counts.written);
+        let (teacher_rel, teacher_bytes) =
+            originals.iter().find(|(k, _)| k.contains("CAM_F0_teacher")).expect("a teacher render");
+        let teacher = image::load_from_memory(teacher_bytes).expect("decodes");
+        assert_eq!((teacher.width(), teacher.height()), (64, 38), "{teacher_rel}");
+        let (photo_rel, photo_bytes) = originals.iter().find(|(k, _)| k.contains("/CAM_L0/")).expect("a photo image");
+        let photo = image::load_from_memory(photo_bytes).expect("decodes");
+        assert_eq!((photo.width(), photo.height()), (64, 36), "{photo_rel}");
+
+        // Same seed, same bytes (every file, the manifest included).
+        let dir2 = tmp.path().join("again");
+        write_world_with(&world, &cfg, 5, &dir2, create, &opts, false).expect("writes again");
+        assert_eq!(sensor_files(&dir2), originals);
+        assert_eq!(
+            std::fs::read(dir.join("manifest.json")).expect("manifest"),
+            std::fs::read(dir2.join("manifest.json")).expect("manifest")
+        );
+
+        // Damage three images: delete one, truncate a photo and a teacher render.
+        let names: Vec<&String> = originals.keys().collect();
+        let deleted = names[1].clone();
+        let truncated = names.iter().find(|k| k.contains("/CAM_L0/")).map(|k| (*k).clone()).expect("a photo");
+        let truncated_teacher =
+            names.iter().rev().find(|k| k.contains("_teacher/")).map(|k| (*k).clone()).expect("a teacher render");
+        assert_ne!(deleted, truncated);
+        std::fs::remove_file(dir.join(&deleted)).expect("delete");
+        for rel in [&truncated, &truncated_teacher] {
+            let b = &originals[rel];
+            std::fs::write(dir.join(rel), &b[..b.len() / 2]).expect("truncate");
+        }
+        let damaged: BTreeSet<&String> = [&deleted, &truncated, &truncated_teacher].into_iter().collect();
+        let report = check(&dir);
+        for rel in &damaged {
+            assert!(
+                report.problems.iter().any(|p| p.file == **rel || p.message.contains(rel.as_str())),
+                "{rel} is not reported: {report}"
+            );
+        }
+        for p in &report.problems {
+            let names_other = originals.keys().any(|k| !damaged.contains(k) && (p.file == *k));
+            assert!(!names_other, "an intact image is reported: {p}");
+        }
+
+        // Re-running repairs exactly the damaged files and reuses the others.
+        let (_, counts) = write_world_with(&world, &cfg, 5, &dir, WriteMode::Update, &opts, false).expect("updates");
+        assert_eq!(counts.written, 3, "only the damaged images are rendered again");
+        assert_eq!(counts.reused, originals.len() - 3);
+        assert_eq!(sensor_files(&dir), originals, "the repaired files equal the originals byte for byte");
+        let report = check(&dir);
+        assert!(report.problems.is_empty(), "{report}");
+
+        // Other options draw other pictures under the same names: nothing is reused, stale images are removed.
+        let teacher_only = ImageOptions { photo_cameras: Vec::new(), teacher_size: (48, 28), ..opts.clone() };
+        let (m, counts) =
+            write_world_with(&world, &cfg, 5, &dir, WriteMode::Update, &teacher_only, false).expect("updates");
+        assert_eq!((counts.written, counts.reused), (frames.len(), 0));
+        assert_eq!(m.counts.images, frames.len());
+        assert!(sensor_files(&dir).keys().all(|k| k.contains("_teacher/")), "photo images are left over");
+        let report = check(&dir);
+        assert!(report.problems.is_empty(), "{report}");
+
+        // An update never takes over a directory that is not a dataset.
+        let other = tmp.path().join("other");
+        std::fs::create_dir_all(&other).expect("mkdir");
+        std::fs::write(other.join("notes.txt"), b"mine").expect("write");
+        assert!(write_world_with(&world, &cfg, 5, &other, WriteMode::Update, &opts, false).is_err());
+        assert_eq!(std::fs::read(other.join("notes.txt")).expect("still there"), b"mine");
+    }
+
+    #[test]
+    fn without_images_nothing_is_rendered() {
+        let (cfg, world) = small_world();
+        let tmp = tempfile::tempdir().expect("temp dir");
+        let m = write_world(&world, &cfg, 5, tmp.path(), false).expect("writes");
+        assert_eq!(m.counts.images, 0);
+        assert!(!tmp.path().join("sensors").exists());
+        assert!(m.generator.get("images").is_none(), "bench and demo manifests keep their generator");
+    }
+
+    /// Regenerates `docs/teacher_vs_photo.png`: teacher render (left) and photo-style image (right) of CAM_F0
+    /// for frames of four generated logs, drawn exactly as `generate` draws them (per-log weather, per-frame
+    /// noise seed). Run with `cargo test -p drivestack --bin drivestack docs_picture -- --ignored`.
+    #[test]
+    #[ignore = "writes the documentation picture"]
+    fn docs_picture() {
+        let cfg = WorldConfig { log_duration_s: 12.0, ..WorldConfig::default() };
+        let world = simulate(&cfg, 1, 4, false).expect("simulates");
+        let mut tiles = Vec::new();
+        for log in &world.logs {
+            let scene = &log.scenes[log.scenes.len() / 2];
+            let map = Map::new(world.maps[log.map_index].clone());
+            let cam = scene.camera(CameraName::F0).expect("CAM_F0");
+            let token = &scene.current_frame().token;
+            let photo = CameraStyle::Photo(PhotoStyle {
+                weather: Some(log_weather(1, &log.log_name)),
+                ..PhotoStyle::default()
+            });
+            for style in [CameraStyle::teacher(), photo] {
+                tiles.push(drivestack_raster::render_camera(scene, &map, cam, &style, (512, 300), photo_seed(token)));
+            }
+        }
+        let picture = drivestack_raster::grid(&tiles, 2, 6);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/teacher_vs_photo.png");
+        drivestack_raster::save_png(&path, &picture).expect("writes the picture");
+    }
+
+    /// The command line's defaults are the documented ones, and the flags map onto the options.
+    #[test]
+    fn command_line_defaults_and_flags() {
+        use clap::Parser;
+        let parse = |extra: &[&str]| -> GenerateArgs {
+            let argv = ["drivestack", "generate", "--out", "d"].iter().chain(extra).copied();
+            match crate::cli::Cli::try_parse_from(argv).expect("parses").command {
+                crate::cli::Command::Generate(a) => a,
+                other => panic!("not generate: {other:?}"),
+            }
+        };
+        assert_eq!(ImageOptions::from_args(&parse(&[])), ImageOptions::default_images());
+        let a = parse(&["--images", "photo", "--cameras", "CAM_R0,cam_f0,CAM_R0", "--photo-size", "320x180"]);
+        let o = ImageOptions::from_args(&a);
+        assert_eq!(o.photo_cameras, vec![CameraName::F0, CameraName::R0]);
+        assert_eq!(o.photo_size, (320, 180));
+        assert!(o.teacher_cameras.is_empty());
+        assert!(ImageOptions::from_args(&parse(&["--images", "none"])).is_none());
+        let t = ImageOptions::from_args(&parse(&["--images", "teacher", "--teacher-size", "256x150"]));
+        assert_eq!(
+            (t.photo_cameras.len(), t.teacher_cameras.clone(), t.teacher_size),
+            (0, vec![CameraName::F0], (256, 150))
+        );
+    }
+
+    #[test]
+    fn sizes_and_cameras_parse() {
+        assert_eq!(parse_size("480x270"), Ok((480, 270)));
+        assert_eq!(parse_size("512X300"), Ok((512, 300)));
+        assert!(parse_size("480").is_err());
+        assert!(parse_size("0x10").is_err());
+        assert!(parse_size("axb").is_err());
+        assert_eq!(parse_camera("cam_l0"), Ok(CameraName::L0));
+        assert!(parse_camera("CAM_X9").is_err());
+        // The photo noise seed is a function of the frame token only.
+        assert_eq!(photo_seed("00000000000000ab"), photo_seed("00000000000000ab"));
+        assert_ne!(photo_seed("00000000000000ab"), photo_seed("00000000000000ac"));
+    }
 
     /// The documented config file must stay equal to the built-in defaults.
     #[test]

@@ -128,13 +128,12 @@ const CSV_COLUMNS: [&str; 12] = [
 struct Row {
     token: String,
     result: Option<V2Result>,
+    /// PDMS (v1), when the scene has 5 s of agent futures (10 future frames).
+    pdms_v1: Option<f64>,
     error: Option<String>,
 }
 
 fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
-    if args.metric == Metric::V1 {
-        bail!("--metric v1 needs 5 s of agent futures (10 future frames); dataset scenes have 4 s");
-    }
     let ds = Dataset::open(dir)?;
     let split = args.split.as_str();
     let tokens: Vec<String> = ds.scene_tokens(Some(split))?.into_iter().map(String::from).collect();
@@ -176,7 +175,7 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         .map(|(i, s)| {
             let token = s.token.clone();
             let row = match &caches[i] {
-                Err(e) => Row { token, result: None, error: Some(e.clone()) },
+                Err(e) => Row { token, result: None, pdms_v1: None, error: Some(e.clone()) },
                 Ok(c) => {
                     let mut c = c.clone();
                     let ci = s.current_index();
@@ -184,9 +183,13 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
                     if let Some(Ok(p)) = prev.map(|&p| &caches[p]) {
                         c.prev = Some(Box::new(MetricCache { prev: None, ..p.clone() }));
                     }
-                    match PreparedCache::new(&c).and_then(|p| p.score_v2(&c.trajectory, opts)) {
-                        Ok(r) => Row { token, result: Some(r), error: None },
-                        Err(e) => Row { token, result: None, error: Some(e.to_string()) },
+                    let scored = PreparedCache::new(&c).and_then(|p| {
+                        let v1 = if c.has_v1_horizon() { Some(p.score_v1(&c.trajectory)?.pdms) } else { None };
+                        Ok((p.score_v2(&c.trajectory, opts)?, v1))
+                    });
+                    match scored {
+                        Ok((r, v1)) => Row { token, result: Some(r), pdms_v1: v1, error: None },
+                        Err(e) => Row { token, result: None, pdms_v1: None, error: Some(e.to_string()) },
                     }
                 }
             };
@@ -220,6 +223,11 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
             None => csv += &format!("{},False,,,,,,,,,,\n", r.token),
         }
     }
+    let v1: Vec<f64> = rows.iter().filter_map(|r| r.pdms_v1).collect();
+    let pdms_v1 = if v1.is_empty() { None } else { Some(v1.iter().sum::<f64>() / v1.len() as f64) };
+    if args.metric == Metric::V1 && pdms_v1.is_none() {
+        bail!("--metric v1 needs 5 s of agent futures (10 future frames); no scene of split `{split}` has them");
+    }
     let mean = |i: usize| if n == 0 { f64::NAN } else { sums[i] / n as f64 };
     let ec_mean = if n_ec == 0 { f64::NAN } else { sums[8] / n_ec as f64 };
     let csv_path = match &args.csv {
@@ -232,7 +240,7 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
     let errors: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
     if args.json {
         let mut v = json!({"planner": args.planner.name(), "split": split, "scenes": rows.len(), "scored": n,
-            "csv": csv_path, "pdms_v1": null});
+            "csv": csv_path, "pdms_v1": pdms_v1, "scored_v1": v1.len()});
         for (k, x) in names.iter().zip(&values) {
             v[k.to_lowercase()] = json!(x);
         }
@@ -241,8 +249,14 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         println!("planner {} on {} ({split}): {n} of {} scenes scored", args.planner.name(), dir.display(), rows.len());
         println!("{:<18}{}{:>8}", "Method", names.iter().map(|k| format!("{k:>7}")).collect::<String>(), "PDMS");
         let cells: String = values.iter().map(|x| format!("{:>7.1}", 100.0 * x)).collect();
-        println!("{:<18}{cells}{:>8}", args.planner.name(), "-");
-        println!("(PDMS v1 needs 5 s of agent futures; dataset scenes have 4 s. EC over {n_ec} scenes with a previous frame.)");
+        let pdms = pdms_v1.map_or_else(|| "-".to_string(), |p| format!("{:.1}", 100.0 * p));
+        println!("{:<18}{cells}{pdms:>8}", args.planner.name());
+        if pdms_v1.is_none() {
+            println!("(PDMS v1 needs 5 s of agent futures: scenes with 10 future frames; these have fewer.)");
+        } else {
+            println!("(PDMS v1 over the {} scenes with 5 s of agent futures.)", v1.len());
+        }
+        println!("(EC over {n_ec} scenes with a previous frame.)");
         println!("per-token CSV: {}", csv_path.display());
     }
     for r in &errors {

@@ -1,4 +1,5 @@
-//! Metric caches built from synthetic-world scenes: the expert's own future scores high, PDM-Closed's
+//! Metric caches built from synthetic-world scenes (the scorer crate cannot depend on the world, so this test
+//! lives here): the expert's own future scores high, PDM-Closed's
 //! reference is sane, an off-road plan loses DAC, and the JSON form round-trips.
 
 use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
@@ -20,7 +21,9 @@ fn expert_futures_score_high_and_off_road_plans_lose_dac() {
     let mut pdm = Vec::new();
     for s in &scenes {
         let cache = MetricCache::from_scene(s, &map).expect("cache");
-        assert_eq!(cache.agents.iter().map(|a| a.states.len()).min().unwrap_or(41), 41);
+        // 10 future frames (navtest's cut): 51 agent states, the v1 horizon.
+        assert_eq!(cache.agents.iter().map(|a| a.states.len()).min().unwrap_or(51), 51);
+        assert!(cache.has_v1_horizon());
         assert_eq!(cache.pdm_reference.len(), 51);
         let p = PreparedCache::new(&cache).expect("prepared");
         let h = p.score_v2(&cache.trajectory, V2Options { human_filter: false }).expect("score");
