@@ -209,7 +209,7 @@ impl DatasetWriter {
         let path = self.dir.join(&rel);
         let parent = path.parent().map(Path::to_path_buf).unwrap_or_else(|| self.dir.clone());
         let entry = FileEntry { bytes: bytes.len() as u64, fnv1a64: checksum_hex(bytes) };
-        let new_dir = {
+        {
             let mut book = self.book();
             if let Some((prev, _)) = book.files.get(&rel) {
                 return if allow_identical && *prev == entry {
@@ -219,11 +219,10 @@ impl DatasetWriter {
                 };
             }
             book.files.insert(rel.clone(), (entry, false));
-            book.dirs.insert(parent.clone())
-        };
-        if new_dir {
-            create_dir_all(&parent)?;
+            book.dirs.insert(parent.clone());
         }
+        // Always (idempotent): another thread may have registered this directory but not created it yet.
+        create_dir_all(&parent)?;
         atomic_write(&path, bytes)?;
         if let Some(e) = self.book().files.get_mut(&rel) {
             e.1 = true;
