@@ -3,22 +3,8 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn drivestack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drivestack")).args(args).output().expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = drivestack(args);
-    assert!(
-        out.status.success(),
-        "drivestack {args:?} failed:\nstdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{drivestack, ok};
 
 /// Every file under `dir` with its bytes, keyed by relative path.
 fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {

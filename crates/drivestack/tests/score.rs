@@ -2,22 +2,8 @@
 //! planners (table, JSON, per-token CSV), one metric cache with a batch of trajectories, and `bench score`.
 
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn drivestack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drivestack")).args(args).output().expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = drivestack(args);
-    assert!(
-        out.status.success(),
-        "drivestack {args:?} failed:\nstdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{drivestack, ok};
 
 fn json_line(s: &str) -> serde_json::Value {
     serde_json::from_str(s.lines().last().expect("a line")).expect("JSON")

@@ -2,22 +2,8 @@
 //! clear errors for a corrupt codebook.
 
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn drivestack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drivestack")).args(args).output().expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = drivestack(args);
-    assert!(
-        out.status.success(),
-        "drivestack {args:?} failed:\nstdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{drivestack, ok};
 
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")

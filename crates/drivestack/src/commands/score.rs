@@ -109,22 +109,6 @@ fn planner_trajectory(planner: Planner, cache: &MetricCache) -> Vec<[f64; 3]> {
     }
 }
 
-/// navsim's per-token CSV columns (one-stage EPDMS run), in its order.
-const CSV_COLUMNS: [&str; 12] = [
-    "token",
-    "valid",
-    "no_at_fault_collisions",
-    "drivable_area_compliance",
-    "driving_direction_compliance",
-    "traffic_light_compliance",
-    "ego_progress",
-    "time_to_collision_within_bound",
-    "lane_keeping",
-    "history_comfort",
-    "two_frame_extended_comfort",
-    "score",
-];
-
 struct Row {
     token: String,
     result: Option<V2Result>,
@@ -199,7 +183,14 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         .collect();
     bar.finish_and_clear();
 
-    let mut csv = CSV_COLUMNS.join(",") + "\n";
+    // navsim's per-token CSV columns (one-stage EPDMS run), in its order.
+    let mut csv = ["token", "valid"]
+        .iter()
+        .chain(drivestack_pdm::two_stage::StageScores::NAMES.iter())
+        .copied()
+        .collect::<Vec<_>>()
+        .join(",")
+        + "\n";
     let mut sums = [0.0f64; 10];
     let (mut n, mut n_ec) = (0usize, 0usize);
     for r in &rows {
