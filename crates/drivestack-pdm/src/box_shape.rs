@@ -19,12 +19,7 @@ pub struct BoxShape {
 }
 
 /// `OrientedBox::corners` of a box centred at `center` with unit heading vector `u`.
-pub fn corners_at(center: Point2, u: Point2, length: f64, width: f64) -> [Point2; 4] {
-    let v = u.perp();
-    let c = center;
-    let (hl, hw) = (length / 2.0, width / 2.0);
-    [c + u * hl + v * hw, c - u * hl + v * hw, c - u * hl - v * hw, c + u * hl - v * hw]
-}
+pub use drivestack_scene::geom::box_corners as corners_at;
 
 /// Bounds of four corners, starting from the first (as `box_bounds`).
 pub fn corner_bounds(c: &[Point2; 4]) -> (Point2, Point2) {
@@ -37,16 +32,7 @@ pub fn corner_bounds(c: &[Point2; 4]) -> (Point2, Point2) {
     (lo, hi)
 }
 
-fn project(c: &[Point2; 4], ax: Point2) -> (f64, f64) {
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    for p in c {
-        let d = p.dot(ax);
-        lo = lo.min(d);
-        hi = hi.max(d);
-    }
-    (lo, hi)
-}
+use drivestack_scene::geom::project_corners as project;
 
 impl BoxShape {
     pub fn new(b: &OrientedBox) -> Self {

@@ -15,7 +15,7 @@ mod simplify;
 
 pub use angle::{interpolate_heading, normalize_angle, principal_value, unwrap_angles};
 pub use index::{IndexedPolygon, PolygonIndex};
-pub use obb::OrientedBox;
+pub use obb::{box_corners, project_corners, OrientedBox};
 pub use point::Point2;
 pub use polygon::{segments_intersect, Polygon, Ring};
 pub use polyline::{Polyline, PolylineProjection};

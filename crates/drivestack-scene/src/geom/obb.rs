@@ -21,11 +21,7 @@ impl OrientedBox {
 
     /// Corners in nuPlan's order: front-left, rear-left, rear-right, front-right.
     pub fn corners(&self) -> [Point2; 4] {
-        let u = self.center.direction();
-        let v = u.perp();
-        let c = self.center.position();
-        let (hl, hw) = (self.length / 2.0, self.width / 2.0);
-        [c + u * hl + v * hw, c - u * hl + v * hw, c - u * hl - v * hw, c + u * hl - v * hw]
+        box_corners(self.center.position(), self.center.direction(), self.length, self.width)
     }
 
     /// The box as a polygon ring `[FL, RL, RR, FR]`.
@@ -57,8 +53,8 @@ impl OrientedBox {
             other.center.direction().perp(),
         ];
         for ax in axes {
-            let (a0, a1) = project(&ca, ax);
-            let (b0, b1) = project(&cb, ax);
+            let (a0, a1) = project_corners(&ca, ax);
+            let (b0, b1) = project_corners(&cb, ax);
             if a1 < b0 || b1 < a0 {
                 return false;
             }
@@ -77,7 +73,16 @@ impl OrientedBox {
     }
 }
 
-fn project(c: &[Point2; 4], ax: Point2) -> (f64, f64) {
+/// Corners (FL, RL, RR, FR) of a box centred at `center` whose heading has the unit vector `u`; callers that
+/// already hold `u` (the scorer's per-step footprints) skip the trigonometry.
+pub fn box_corners(center: Point2, u: Point2, length: f64, width: f64) -> [Point2; 4] {
+    let v = u.perp();
+    let (hl, hw) = (length / 2.0, width / 2.0);
+    [center + u * hl + v * hw, center - u * hl + v * hw, center - u * hl - v * hw, center + u * hl - v * hw]
+}
+
+/// The interval of four corners projected on an axis (the separating-axis test's building block).
+pub fn project_corners(c: &[Point2; 4], ax: Point2) -> (f64, f64) {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
     for p in c {
