@@ -10,6 +10,7 @@
 //! - [`context`], [`metrics`], [`comfort`], [`savgol`]: the sub-metrics (§4);
 //! - [`score`]: [`PreparedCache`] — shared preprocessing per cache, then v1 / v2 scores of one or N
 //!   trajectories with EP normalisation, the human penalty filter and extended comfort (§1, §5);
+//! - [`evaluate`]: planners scored over many scenes (navsim's one-stage run): summary row and per-token CSV;
 //! - [`two_stage`]: the two-stage (navhard) aggregation of given stage results (§6);
 //! - [`spd`], [`box_shape`], [`prepared_polygon`]: the fast exact kernels behind the scorer (Cholesky solves,
 //!   box overlap, point-in-polygon), equal bit for bit to the straightforward computations;
@@ -32,6 +33,7 @@ pub mod closed;
 pub mod comfort;
 pub mod context;
 pub mod error;
+pub mod evaluate;
 pub mod interp;
 pub mod lqr;
 pub mod metrics;

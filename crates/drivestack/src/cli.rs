@@ -35,6 +35,13 @@ pub enum Command {
     /// Fit and evaluate the action codebook (trajectory ↔ scale and code tokens).
     #[command(subcommand)]
     Tokenizer(crate::commands::tokenizer::TokenizerCommand),
+    /// Real NAVSIM data: import OpenScene logs, nuPlan maps and sensor blobs; build metric caches.
+    #[command(subcommand)]
+    Navsim(crate::commands::navsim::NavsimCommand),
+    /// Run the Qwen3-VL backbone on stored inputs or an image and a prompt (what Hugging Face computes).
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Inspect(crate::commands::inspect::InspectCommand),
 }
 
 #[derive(Debug, Args)]
@@ -80,6 +87,9 @@ pub struct GenerateArgs {
     /// Size of the photo-style images, WIDTHxHEIGHT.
     #[arg(long, default_value = "480x270", value_parser = crate::commands::generate::parse_size)]
     pub photo_size: (u32, u32),
+    /// File format of the photo-style images (teacher renders are always PNG).
+    #[arg(long, value_enum, default_value_t = crate::commands::generate::PhotoFormat::Jpg)]
+    pub photo_format: crate::commands::generate::PhotoFormat,
     /// Size of the teacher renders, WIDTHxHEIGHT (RAP's 1920 x 1120 aspect by default).
     #[arg(long, default_value = "512x300", value_parser = crate::commands::generate::parse_size)]
     pub teacher_size: (u32, u32),
@@ -192,6 +202,10 @@ pub enum BenchCommand {
     Render(BenchRenderArgs),
     /// Scorer speed: `score_batch_256` (proposals/s) and `score_single_human_filter` (ms).
     Score(BenchScoreArgs),
+    /// Qwen3-VL speed on CPU at 1 and 2 threads: `prefill_small_t{1,2}` (ms) and `decode_small_t{1,2}`
+    /// (tokens/s) for the `small` preset.
+    #[cfg(feature = "model")]
+    Model(crate::commands::inspect::BenchModelArgs),
 }
 
 #[derive(Debug, Args)]
@@ -225,16 +239,6 @@ pub enum Planner {
     PdmClosed,
     /// The logged expert future (navsim's `HumanAgent`).
     Expert,
-}
-
-impl Planner {
-    pub fn name(self) -> &'static str {
-        match self {
-            Planner::ConstantVelocity => "constant-velocity",
-            Planner::PdmClosed => "pdm-closed",
-            Planner::Expert => "expert",
-        }
-    }
 }
 
 #[derive(Debug, Args)]

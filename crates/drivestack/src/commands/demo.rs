@@ -3,11 +3,14 @@
 //! plans on its test split with EPDMS, and draw a few scenes (bird's-eye views, one per situation where
 //! possible, and the front camera as teacher render and photo) with a contact sheet and a short report.
 
-use crate::cli::{DemoArgs, Metric, Planner, ScoreArgs};
+use crate::cli::DemoArgs;
 use crate::commands::generate::{simulate, write_atomic, write_world};
-use anyhow::{bail, Context, Result};
+use crate::commands::score::{progress_bar, summary_table};
+use anyhow::{anyhow, bail, Context, Result};
+use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, ScenePlanner, SceneSet};
+use drivestack_pdm::V2Options;
 use drivestack_raster::{grid, render_camera, render_scene_bev, save_png, BevPlotOptions, CameraStyle};
-use drivestack_scene::dataset;
+use drivestack_scene::dataset::{self, Dataset};
 use drivestack_scene::CameraName;
 use drivestack_scene::{Map, Scene, Situation};
 use drivestack_world::{summarize, WorldConfig};
@@ -79,22 +82,22 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     write_atomic(&out.join("stats.txt"), stats_text.as_bytes())?;
 
     println!("[4/5] scoring plans on the test split (EPDMS, NAVSIM v2)");
-    for planner in [Planner::Expert, Planner::ConstantVelocity, Planner::PdmClosed] {
-        println!("      planner: {planner:?}");
-        let csv = out.join(format!("scores_{planner:?}.csv").to_lowercase());
-        crate::commands::score::run(&ScoreArgs {
-            cache: None,
-            prev: None,
-            metric: Metric::V2,
-            no_human_filter: false,
-            trajectories: None,
-            json: false,
-            states: false,
-            dataset: Some(data_dir.clone()),
-            split: "test".to_string(),
-            planner,
-            csv: Some(csv),
-        })?;
+    let test = SceneSet::load(&Dataset::open(&data_dir)?, Some("test")).map_err(|e| anyhow!("{e}"))?;
+    let planners = [BaselinePlanner::Expert, BaselinePlanner::ConstantVelocity, BaselinePlanner::PdmClosed];
+    let refs: Vec<&dyn ScenePlanner> = planners.iter().map(|p| p as &dyn ScenePlanner).collect();
+    let bar = progress_bar((test.scenes.len() * (1 + planners.len())) as u64, "      scoring");
+    let scores = evaluate(&test, &refs, V2Options::default(), &|| bar.inc(1));
+    bar.finish_and_clear();
+    let summaries: Vec<_> = scores.iter().map(|s| s.summary()).collect();
+    let rows: Vec<(&str, &_)> = scores.iter().map(|s| s.planner.as_str()).zip(&summaries).collect();
+    let table = summary_table(&rows);
+    for line in table.lines() {
+        println!("      {line}");
+    }
+    for s in &scores {
+        let csv = out.join(format!("scores_{}.csv", s.planner));
+        write_atomic(&csv, s.to_csv().as_bytes())?;
+        println!("      per-token CSV: {}", csv.display());
     }
 
     println!("[5/5] drawing scenes");
@@ -114,6 +117,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         report.problems.len()
     );
     let _ = writeln!(report_md, "```\n{stats_text}```\n");
+    let _ = writeln!(report_md, "Planners on the test split ({} scenes):\n\n```\n{table}```\n", test.scenes.len());
     let opts = BevPlotOptions::default();
     for (scene, sit) in pick_scenes(&scenes, args.pictures) {
         let Some(map) = map_of(&scene.map_name) else {

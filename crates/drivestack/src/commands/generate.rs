@@ -3,7 +3,7 @@
 //!
 //! Images are rendered once per frame token (frames are shared by overlapping scenes) and referenced from every
 //! scene frame that shows that frame: photo-style images in `Frame::images`
-//! (`sensors/<log>/<CAM_X>/<frame token>.png`), teacher renders in `Frame::teacher_images`
+//! (`sensors/<log>/<CAM_X>/<frame token>.jpg`, or `.png` with `--photo-format png`), teacher renders in `Frame::teacher_images`
 //! (`sensors/<log>/<CAM_X>_teacher/<frame token>.png`). Re-running on an existing dataset (without `--force`)
 //! updates it in place: maps and scenes are rewritten, images that still match the previous manifest are kept,
 //! missing or corrupt ones are rendered again (see `DatasetWriter::update`).
@@ -64,6 +64,33 @@ pub enum ImageSet {
     All,
 }
 
+/// The file format of photo-style sensor images.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PhotoFormat {
+    /// JPEG at quality 90, as NAVSIM's sensor blobs: about 10× smaller than PNG on the photo style's noise.
+    Jpg,
+    /// Lossless PNG.
+    Png,
+}
+
+impl PhotoFormat {
+    /// The file extension.
+    pub fn ext(self) -> &'static str {
+        match self {
+            PhotoFormat::Jpg => "jpg",
+            PhotoFormat::Png => "png",
+        }
+    }
+
+    fn encode(self, img: &image::RgbImage) -> Result<Vec<u8>, image::ImageError> {
+        match self {
+            PhotoFormat::Jpg => drivestack_raster::encode_jpeg(img, drivestack_raster::DEFAULT_JPEG_QUALITY),
+            PhotoFormat::Png => encode_png(img),
+        }
+    }
+}
+
 /// What images to render for every frame. Stored in the manifest's `generator` (so that an update never reuses
 /// images drawn under other options).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -72,6 +99,8 @@ pub struct ImageOptions {
     pub photo_cameras: Vec<CameraName>,
     /// (width, height) of the photo-style images.
     pub photo_size: (u32, u32),
+    /// File format of the photo-style images (teacher renders are always PNG: they are training targets).
+    pub photo_format: PhotoFormat,
     /// Cameras with a teacher render (empty: none).
     pub teacher_cameras: Vec<CameraName>,
     /// (width, height) of the teacher renders.
@@ -90,6 +119,7 @@ impl ImageOptions {
         ImageOptions {
             photo_cameras: Vec::new(),
             photo_size: DEFAULT_PHOTO_SIZE,
+            photo_format: PhotoFormat::Jpg,
             teacher_cameras: Vec::new(),
             teacher_size: DEFAULT_TEACHER_SIZE,
         }
@@ -99,6 +129,7 @@ impl ImageOptions {
         ImageOptions {
             photo_cameras: CameraName::ALL.to_vec(),
             photo_size: DEFAULT_PHOTO_SIZE,
+            photo_format: PhotoFormat::Jpg,
             teacher_cameras: vec![CameraName::F0],
             teacher_size: DEFAULT_TEACHER_SIZE,
         }
@@ -127,6 +158,7 @@ impl ImageOptions {
         ImageOptions {
             photo_cameras: if photo_on { photo } else { Vec::new() },
             photo_size: args.photo_size,
+            photo_format: args.photo_format,
             teacher_cameras: if teacher_on { teacher } else { Vec::new() },
             teacher_size: args.teacher_size,
         }
@@ -359,13 +391,13 @@ fn frame_images(
     let photo_style = CameraStyle::Photo(PhotoStyle { weather, ..PhotoStyle::default() });
     let teacher_style = CameraStyle::teacher();
     let passes = [
-        (ImageRole::Sensor, &opts.photo_cameras, opts.photo_size, &photo_style),
-        (ImageRole::Teacher, &opts.teacher_cameras, opts.teacher_size, &teacher_style),
+        (ImageRole::Sensor, &opts.photo_cameras, opts.photo_size, &photo_style, opts.photo_format),
+        (ImageRole::Teacher, &opts.teacher_cameras, opts.teacher_size, &teacher_style, PhotoFormat::Png),
     ];
-    for (role, names, size, style) in passes {
+    for (role, names, size, style, format) in passes {
         let mut todo: Vec<Camera> = Vec::new();
         for cam in scene.cameras.iter().filter(|c| names.contains(&c.name)) {
-            match writer.reuse_image(role, job.log_name, cam.name, token, "png")? {
+            match writer.reuse_image(role, job.log_name, cam.name, token, format.ext())? {
                 Some(rel) => {
                     reused += 1;
                     insert(&mut fi, role, cam.name, rel);
@@ -382,7 +414,7 @@ fn frame_images(
         };
         renderer.render(&scene, map, &todo, style, size, photo_seed(token), out);
         for (cam, img) in todo.iter().zip(out.iter()) {
-            let bytes = encode_png(img).with_context(|| format!("encoding {} of frame {token}", cam.name))?;
+            let bytes = format.encode(img).with_context(|| format!("encoding {} of frame {token}", cam.name))?;
             let rel = writer.write_role_image(role, job.log_name, cam.name, token, &bytes)?;
             written += 1;
             insert(&mut fi, role, cam.name, rel);
@@ -473,6 +505,7 @@ mod tests {
         ImageOptions {
             photo_cameras: vec![CameraName::F0, CameraName::L0],
             photo_size: (64, 36),
+            photo_format: PhotoFormat::Jpg,
             teacher_cameras: vec![CameraName::F0],
             teacher_size: (64, 38),
         }
@@ -523,7 +556,7 @@ mod tests {
                 let photos: Vec<CameraName> = f.images.keys().copied().collect();
                 assert_eq!(photos, vec![CameraName::F0, CameraName::L0], "frame {}", f.token);
                 assert_eq!(f.teacher_images.keys().copied().collect::<Vec<_>>(), vec![CameraName::F0]);
-                assert_eq!(f.images[&CameraName::F0], format!("sensors/{}/CAM_F0/{}.png", s.log_name, f.token));
+                assert_eq!(f.images[&CameraName::F0], format!("sensors/{}/CAM_F0/{}.jpg", s.log_name, f.token));
                 assert_eq!(
                     f.teacher_images[&CameraName::F0],
                     format!("sensors/{}/CAM_F0_teacher/{}.png", s.log_name, f.token)

@@ -4,6 +4,9 @@ pub mod bench;
 pub mod dataset;
 pub mod demo;
 pub mod generate;
+#[cfg(feature = "model")]
+pub mod inspect;
+pub mod navsim;
 pub mod render;
 pub mod render_camera;
 pub mod score;
@@ -27,5 +30,10 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Bench(BenchCommand::Score(a)) => score::bench(&a),
         Command::Score(a) => score::run(&a),
         Command::Tokenizer(c) => tokenizer::run(&c),
+        Command::Navsim(c) => navsim::run(&c),
+        #[cfg(feature = "model")]
+        Command::Inspect(c) => inspect::run(&c),
+        #[cfg(feature = "model")]
+        Command::Bench(BenchCommand::Model(a)) => inspect::bench_model(&a),
     }
 }

@@ -2,15 +2,12 @@
 
 use crate::bench::{time_runs, Measurement};
 use crate::cli::{BenchScoreArgs, Metric, Planner, ScoreArgs};
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
+use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, SceneSet, Summary};
 use drivestack_pdm::{MetricCache, PreparedCache, V1Result, V2Options, V2Result};
 use drivestack_scene::dataset::Dataset;
-use drivestack_scene::geom::Pose2;
-use drivestack_scene::Map;
 use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
 use serde_json::{json, Value};
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
@@ -88,170 +85,90 @@ fn score_cache(args: &ScoreArgs, path: &Path) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A planner's 8-pose ego-local plan for a scene's metric cache.
-fn planner_trajectory(planner: Planner, cache: &MetricCache) -> Vec<[f64; 3]> {
+fn baseline(planner: Planner) -> BaselinePlanner {
     match planner {
-        Planner::Expert => cache.trajectory.clone(),
-        Planner::ConstantVelocity => {
-            let v = cache.ego.vx.hypot(cache.ego.vy);
-            (1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect()
-        }
-        Planner::PdmClosed => {
-            let origin = Pose2::new(cache.ego.x, cache.ego.y, cache.ego.heading);
-            (1..=8)
-                .map(|k| {
-                    let r = cache.pdm_reference[(5 * k).min(cache.pdm_reference.len() - 1)];
-                    let p = origin.relative(Pose2::new(r[1], r[2], r[3]));
-                    [p.x, p.y, p.heading]
-                })
-                .collect()
-        }
+        Planner::Expert => BaselinePlanner::Expert,
+        Planner::ConstantVelocity => BaselinePlanner::ConstantVelocity,
+        Planner::PdmClosed => BaselinePlanner::PdmClosed,
     }
 }
 
-struct Row {
-    token: String,
-    result: Option<V2Result>,
-    /// PDMS (v1), when the scene has 5 s of agent futures (10 future frames).
-    pdms_v1: Option<f64>,
-    error: Option<String>,
+/// A progress bar of `len` steps whose message names the phase.
+pub fn progress_bar(len: u64, msg: &'static str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed_precise}]").expect("a valid template"),
+    );
+    bar.set_message(msg);
+    bar
+}
+
+/// The summary columns, in the order of the paper's Table I.
+const COLUMNS: [&str; 10] = ["NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS"];
+
+/// The paper's Table I layout: one line per planner with every sub-score and EPDMS in percent, then PDMS (v1)
+/// where the scenes have 5 s of agent futures, and notes on what each mean is over.
+pub fn summary_table(rows: &[(&str, &Summary)]) -> String {
+    let mut t =
+        format!("{:<18}{}{:>8}\n", "Method", COLUMNS.iter().map(|k| format!("{k:>7}")).collect::<String>(), "PDMS");
+    for (name, s) in rows {
+        let cells: String = s.means.columns().iter().map(|x| format!("{:>7.1}", 100.0 * x)).collect();
+        let pdms = s.pdms_v1.map_or_else(|| "-".to_string(), |p| format!("{:.1}", 100.0 * p));
+        t += &format!("{name:<18}{cells}{pdms:>8}\n");
+    }
+    if let Some((_, s)) = rows.first() {
+        match s.pdms_v1 {
+            None => t += "(PDMS v1 needs 5 s of agent futures: scenes with 10 future frames; these have fewer.)\n",
+            Some(_) => t += &format!("(PDMS v1 over the {} scenes with 5 s of agent futures.)\n", s.scored_v1),
+        }
+        t += &format!("(EC over the {} scenes with a previous frame.)\n", s.scored_ec);
+    }
+    t
 }
 
 fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
     let ds = Dataset::open(dir)?;
     let split = args.split.as_str();
-    let tokens: Vec<String> = ds.scene_tokens(Some(split))?.into_iter().map(String::from).collect();
-    if tokens.is_empty() {
+    let set = SceneSet::load(&ds, Some(split)).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    if set.scenes.is_empty() {
         bail!("split `{split}` of {} has no scenes", dir.display());
     }
-    let mut maps: BTreeMap<String, Map> = BTreeMap::new();
-    let mut scenes = Vec::with_capacity(tokens.len());
-    for t in &tokens {
-        let s = ds.scene(t)?;
-        if !maps.contains_key(&s.map_name) {
-            maps.insert(s.map_name.clone(), Map::new(ds.load_map(&s.map_name)?));
-        }
-        scenes.push(s);
-    }
-    let bar = ProgressBar::new(2 * scenes.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed_precise}]").expect("a valid template"),
-    );
-    bar.set_message("caching");
-    let caches: Vec<Result<MetricCache, String>> = scenes
-        .par_iter()
-        .map(|s| {
-            let r = MetricCache::from_scene(s, &maps[&s.map_name]).map_err(|e| e.to_string()).map(|mut c| {
-                c.trajectory = planner_trajectory(args.planner, &c);
-                c
-            });
-            bar.inc(1);
-            r
-        })
-        .collect();
-    // EC pairs each scene with the scene of the previous frame of its log, when the split has it.
-    let index: BTreeMap<&str, usize> = scenes.iter().enumerate().map(|(i, s)| (s.token.as_str(), i)).collect();
-    bar.set_message("scoring");
+    let planner = baseline(args.planner);
+    let bar = progress_bar(2 * set.scenes.len() as u64, "scoring");
     let opts = V2Options { human_filter: !args.no_human_filter };
-    let rows: Vec<Row> = scenes
-        .par_iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let token = s.token.clone();
-            let row = match &caches[i] {
-                Err(e) => Row { token, result: None, pdms_v1: None, error: Some(e.clone()) },
-                Ok(c) => {
-                    let mut c = c.clone();
-                    let ci = s.current_index();
-                    let prev = ci.checked_sub(1).and_then(|p| index.get(s.frames[p].token.as_str()));
-                    if let Some(Ok(p)) = prev.map(|&p| &caches[p]) {
-                        c.prev = Some(Box::new(MetricCache { prev: None, ..p.clone() }));
-                    }
-                    let scored = PreparedCache::new(&c).and_then(|p| {
-                        let v1 = if c.has_v1_horizon() { Some(p.score_v1(&c.trajectory)?.pdms) } else { None };
-                        Ok((p.score_v2(&c.trajectory, opts)?, v1))
-                    });
-                    match scored {
-                        Ok((r, v1)) => Row { token, result: Some(r), pdms_v1: v1, error: None },
-                        Err(e) => Row { token, result: None, pdms_v1: None, error: Some(e.to_string()) },
-                    }
-                }
-            };
-            bar.inc(1);
-            row
-        })
-        .collect();
+    let scores = evaluate(&set, &[&planner], opts, &|| bar.inc(1)).remove(0);
     bar.finish_and_clear();
-
-    // navsim's per-token CSV columns (one-stage EPDMS run), in its order.
-    let mut csv = ["token", "valid"]
-        .iter()
-        .chain(drivestack_pdm::two_stage::StageScores::NAMES.iter())
-        .copied()
-        .collect::<Vec<_>>()
-        .join(",")
-        + "\n";
-    let mut sums = [0.0f64; 10];
-    let (mut n, mut n_ec) = (0usize, 0usize);
-    for r in &rows {
-        match &r.result {
-            Some(v) => {
-                let s = &v.scores;
-                let vals = [s.nc, s.dac, s.ddc, s.tlc, s.ep, s.ttc, s.lk, s.hc];
-                for (acc, x) in sums.iter_mut().zip(vals) {
-                    *acc += x;
-                }
-                if let Some(ec) = v.ec {
-                    sums[8] += ec;
-                    n_ec += 1;
-                }
-                sums[9] += v.epdms;
-                n += 1;
-                let ec = v.ec.map(|e| e.to_string()).unwrap_or_default();
-                let cells: Vec<String> = vals.iter().map(|x| x.to_string()).collect();
-                csv += &format!("{},True,{},{ec},{}\n", r.token, cells.join(","), v.epdms);
-            }
-            None => csv += &format!("{},False,,,,,,,,,,\n", r.token),
-        }
-    }
-    let v1: Vec<f64> = rows.iter().filter_map(|r| r.pdms_v1).collect();
-    let pdms_v1 = if v1.is_empty() { None } else { Some(v1.iter().sum::<f64>() / v1.len() as f64) };
-    if args.metric == Metric::V1 && pdms_v1.is_none() {
+    let summary = scores.summary();
+    if args.metric == Metric::V1 && summary.pdms_v1.is_none() {
         bail!("--metric v1 needs 5 s of agent futures (10 future frames); no scene of split `{split}` has them");
     }
-    let mean = |i: usize| if n == 0 { f64::NAN } else { sums[i] / n as f64 };
-    let ec_mean = if n_ec == 0 { f64::NAN } else { sums[8] / n_ec as f64 };
     let csv_path = match &args.csv {
         Some(p) => p.clone(),
-        None => std::env::temp_dir().join(format!("drivestack-score-{}-{split}.csv", args.planner.name())),
+        None => std::env::temp_dir().join(format!("drivestack-score-{}-{split}.csv", planner.cli_name())),
     };
-    std::fs::write(&csv_path, csv).with_context(|| format!("writing {}", csv_path.display()))?;
-    let names = ["NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS"];
-    let values: Vec<f64> = (0..10).map(|i| if i == 8 { ec_mean } else { mean(i) }).collect();
-    let errors: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
+    std::fs::write(&csv_path, scores.to_csv()).with_context(|| format!("writing {}", csv_path.display()))?;
     if args.json {
-        let mut v = json!({"planner": args.planner.name(), "split": split, "scenes": rows.len(), "scored": n,
-            "csv": csv_path, "pdms_v1": pdms_v1, "scored_v1": v1.len()});
-        for (k, x) in names.iter().zip(&values) {
+        let values = summary.means.columns();
+        let mut v = json!({"planner": planner.cli_name(), "split": split, "scenes": summary.scenes,
+            "scored": summary.scored, "csv": csv_path, "pdms_v1": summary.pdms_v1, "scored_v1": summary.scored_v1});
+        for (k, x) in COLUMNS.iter().zip(&values) {
             v[k.to_lowercase()] = json!(x);
         }
         println!("{v}");
     } else {
-        println!("planner {} on {} ({split}): {n} of {} scenes scored", args.planner.name(), dir.display(), rows.len());
-        println!("{:<18}{}{:>8}", "Method", names.iter().map(|k| format!("{k:>7}")).collect::<String>(), "PDMS");
-        let cells: String = values.iter().map(|x| format!("{:>7.1}", 100.0 * x)).collect();
-        let pdms = pdms_v1.map_or_else(|| "-".to_string(), |p| format!("{:.1}", 100.0 * p));
-        println!("{:<18}{cells}{pdms:>8}", args.planner.name());
-        if pdms_v1.is_none() {
-            println!("(PDMS v1 needs 5 s of agent futures: scenes with 10 future frames; these have fewer.)");
-        } else {
-            println!("(PDMS v1 over the {} scenes with 5 s of agent futures.)", v1.len());
-        }
-        println!("(EC over {n_ec} scenes with a previous frame.)");
+        println!(
+            "planner {} on {} ({split}): {} of {} scenes scored",
+            planner.cli_name(),
+            dir.display(),
+            summary.scored,
+            summary.scenes
+        );
+        print!("{}", summary_table(&[(planner.cli_name(), &summary)]));
         println!("per-token CSV: {}", csv_path.display());
     }
-    for r in &errors {
-        eprintln!("{}: {}", r.token, r.error.as_deref().unwrap_or_default());
+    let errors: Vec<_> = scores.rows.iter().filter_map(|r| r.error.as_ref().map(|e| (&r.token, e))).collect();
+    for (token, e) in &errors {
+        eprintln!("{token}: {e}");
     }
     Ok(if errors.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }

@@ -2,21 +2,19 @@
 //! reconstructs the expert (ADE / FDE, and the scorer's EPDMS of the reconstructed experts next to the
 //! experts' own).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
-use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
+use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, ScenePlanner, SceneSet};
+use drivestack_pdm::{MetricCache, V2Options};
 use drivestack_scene::dataset::Dataset;
-use drivestack_scene::{Map, Scene, Trajectory};
+use drivestack_scene::{Scene, Trajectory};
 use drivestack_tokenizer::data::expert_trajectories;
 use drivestack_tokenizer::eval::reconstruction_stats;
 use drivestack_tokenizer::storage::FitInfo;
 use drivestack_tokenizer::{fit, Codebook, FitConfig, ScaleBinning, ShapeDesign, StoredCodebook, Vocabulary};
-use rayon::prelude::*;
 use serde::Serialize;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
 
 #[derive(Debug, Subcommand)]
 pub enum TokenizerCommand {
@@ -249,32 +247,34 @@ struct PdmsSummary {
     first_error: Option<String>,
 }
 
-/// EPDMS of the expert and of its reconstruction on every scene of `split` whose metric cache can be built.
-fn pdms(ds: &Dataset, split: &str, cb: &Codebook) -> Result<PdmsSummary> {
-    let tokens: Vec<String> = ds.scene_tokens(Some(split))?.into_iter().map(str::to_string).collect();
-    let mut maps: BTreeMap<String, Arc<Map>> = BTreeMap::new();
-    for name in &ds.manifest().maps {
-        let layers = ds.load_map(name).with_context(|| format!("loading map {name:?}"))?;
-        maps.insert(name.clone(), Arc::new(Map::new(layers)));
+/// The expert's plan after a round trip through the codebook (encode, then decode).
+struct Reconstructed<'a>(&'a Codebook);
+
+impl ScenePlanner for Reconstructed<'_> {
+    fn name(&self) -> String {
+        "reconstructed".to_string()
     }
-    let score_one = |token: &String| -> Result<(f64, f64), String> {
-        let scene: Scene = ds.scene(token).map_err(|e| e.to_string())?;
-        let map =
-            maps.get(&scene.map_name).ok_or_else(|| format!("scene {token}: unknown map {:?}", scene.map_name))?;
-        let cache = MetricCache::from_scene(&scene, map).map_err(|e| format!("scene {token}: metric cache: {e}"))?;
-        let prepared = PreparedCache::new(&cache).map_err(|e| format!("scene {token}: {e}"))?;
-        let expert = scene.future_trajectory();
-        let rec = cb.reconstruct(&expert).map_err(|e| format!("scene {token}: {e}"))?;
-        let arr = |t: &Trajectory| t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>();
-        let opts = V2Options::default();
-        let e = prepared.score_v2(&arr(&expert), opts).map_err(|e| format!("scene {token}: {e}"))?;
-        let r = prepared.score_v2(&arr(&rec), opts).map_err(|e| format!("scene {token}: {e}"))?;
-        Ok((e.epdms, r.epdms))
-    };
-    let results: Vec<Result<(f64, f64), String>> = tokens.par_iter().map(score_one).collect();
-    let ok: Vec<(f64, f64)> = results.iter().filter_map(|r| r.as_ref().ok().copied()).collect();
-    let failed = results.len() - ok.len();
-    let first_error = results.iter().find_map(|r| r.as_ref().err().cloned());
+
+    fn plan(&self, scene: &Scene, _cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
+        let rec = self.0.reconstruct(&scene.future_trajectory()).map_err(|e| e.to_string())?;
+        Ok(rec.poses.iter().map(|p| [p.x, p.y, p.heading]).collect())
+    }
+}
+
+/// EPDMS of the expert and of its reconstruction on every scene of `split` whose metric cache can be built,
+/// over the scenes where both are scored.
+fn pdms(ds: &Dataset, split: &str, cb: &Codebook) -> Result<PdmsSummary> {
+    let set = SceneSet::load(ds, Some(split)).map_err(|e| anyhow!("{e}"))?;
+    let rec = Reconstructed(cb);
+    let scores = evaluate(&set, &[&BaselinePlanner::Expert, &rec], V2Options::default(), &|| ());
+    let (expert, reconstructed) = (&scores[0].rows, &scores[1].rows);
+    let ok: Vec<(f64, f64)> = expert
+        .iter()
+        .zip(reconstructed)
+        .filter_map(|(e, r)| Some((e.v2.as_ref()?.epdms, r.v2.as_ref()?.epdms)))
+        .collect();
+    let failed = expert.len() - ok.len();
+    let first_error = expert.iter().zip(reconstructed).find_map(|(e, r)| e.error.clone().or_else(|| r.error.clone()));
     let mean = |f: fn(&(f64, f64)) -> f64| (!ok.is_empty()).then(|| ok.iter().map(f).sum::<f64>() / ok.len() as f64);
     Ok(PdmsSummary { expert: mean(|x| x.0), reconstructed: mean(|x| x.1), scored: ok.len(), failed, first_error })
 }

@@ -1,0 +1,268 @@
+//! Scoring planners over many scenes, as navsim's one-stage evaluation does (`run_pdm_score`): one metric cache
+//! per scene, every planner's 8-pose plan scored with EPDMS (v2) — and PDMS (v1) where the scene has 5 s of
+//! agent futures — with extended comfort (EC) pairing each scene with the scene of its log's previous frame,
+//! then the mean of every column and navsim's per-token CSV.
+//!
+//! This is the evaluation loop behind `drivestack score --dataset`, `tokenizer eval` and the demo; the
+//! training crate's evaluation uses it too, with the policy as a [`ScenePlanner`].
+
+use crate::cache::MetricCache;
+use crate::score::{PreparedCache, V2Options, V2Result};
+use crate::two_stage::StageScores;
+use drivestack_scene::dataset::Dataset;
+use drivestack_scene::geom::Pose2;
+use drivestack_scene::{Map, Scene};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// Something that plans an 8-pose ego-local trajectory (`[x, y, heading]` at 0.5 … 4.0 s) for a scene.
+pub trait ScenePlanner: Sync {
+    /// The name shown in tables and file names.
+    fn name(&self) -> String;
+    /// The plan for `scene`, whose metric cache is `cache` (its `trajectory` is the logged expert's).
+    fn plan(&self, scene: &Scene, cache: &MetricCache) -> Result<Vec<[f64; 3]>, String>;
+}
+
+/// The planners navsim ships for reference (`HumanAgent`, `ConstantVelocityAgent`, PDM-Closed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BaselinePlanner {
+    /// The logged expert future (navsim's `HumanAgent`).
+    Expert,
+    /// Straight ahead at the current speed (navsim's `ConstantVelocityAgent`).
+    ConstantVelocity,
+    /// The metric cache's PDM-Closed reference, sampled at 0.5 s.
+    PdmClosed,
+}
+
+impl BaselinePlanner {
+    /// The planner's command-line name.
+    pub fn cli_name(self) -> &'static str {
+        match self {
+            BaselinePlanner::ConstantVelocity => "constant-velocity",
+            BaselinePlanner::PdmClosed => "pdm-closed",
+            BaselinePlanner::Expert => "expert",
+        }
+    }
+
+    /// The plan of this planner from a metric cache alone.
+    pub fn trajectory(self, cache: &MetricCache) -> Vec<[f64; 3]> {
+        match self {
+            BaselinePlanner::Expert => cache.trajectory.clone(),
+            BaselinePlanner::ConstantVelocity => {
+                let v = cache.ego.vx.hypot(cache.ego.vy);
+                (1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect()
+            }
+            BaselinePlanner::PdmClosed => {
+                let origin = Pose2::new(cache.ego.x, cache.ego.y, cache.ego.heading);
+                let last = cache.pdm_reference.len().saturating_sub(1);
+                (1..=8)
+                    .filter_map(|k| cache.pdm_reference.get((5 * k).min(last)))
+                    .map(|r| {
+                        let p = origin.relative(Pose2::new(r[1], r[2], r[3]));
+                        [p.x, p.y, p.heading]
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+impl ScenePlanner for BaselinePlanner {
+    fn name(&self) -> String {
+        self.cli_name().to_string()
+    }
+
+    fn plan(&self, _scene: &Scene, cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
+        Ok(self.trajectory(cache))
+    }
+}
+
+/// One scene's result for one planner.
+#[derive(Debug, Clone)]
+pub struct SceneScore {
+    /// The scene token.
+    pub token: String,
+    /// The plan that was scored (empty when planning failed).
+    pub trajectory: Vec<[f64; 3]>,
+    /// EPDMS and its sub-scores; `None` when the scene could not be scored (see `error`).
+    pub v2: Option<V2Result>,
+    /// PDMS (v1), when the scene has 5 s of agent futures (10 future frames).
+    pub pdms_v1: Option<f64>,
+    /// Why the scene was not scored.
+    pub error: Option<String>,
+}
+
+/// Every scene's result for one planner.
+#[derive(Debug, Clone)]
+pub struct PlannerScores {
+    /// [`ScenePlanner::name`].
+    pub planner: String,
+    /// One row per scene, in the order of the scenes given.
+    pub rows: Vec<SceneScore>,
+}
+
+/// Scenes of one split with the maps they are on, loaded once for scoring.
+#[derive(Debug, Clone)]
+pub struct SceneSet {
+    /// The scenes, in the dataset's token order.
+    pub scenes: Vec<Scene>,
+    /// Every map a scene names, by name.
+    pub maps: BTreeMap<String, Map>,
+}
+
+impl SceneSet {
+    /// Loads every scene of `split` (all scenes when `None`) and the maps they use.
+    pub fn load(ds: &Dataset, split: Option<&str>) -> Result<SceneSet, String> {
+        let tokens: Vec<String> =
+            ds.scene_tokens(split).map_err(|e| e.to_string())?.into_iter().map(String::from).collect();
+        let mut maps: BTreeMap<String, Map> = BTreeMap::new();
+        let mut scenes = Vec::with_capacity(tokens.len());
+        for t in &tokens {
+            let s = ds.scene(t).map_err(|e| e.to_string())?;
+            if !maps.contains_key(&s.map_name) {
+                let layers = ds.load_map(&s.map_name).map_err(|e| format!("map {:?}: {e}", s.map_name))?;
+                maps.insert(s.map_name.clone(), Map::new(layers));
+            }
+            scenes.push(s);
+        }
+        Ok(SceneSet { scenes, maps })
+    }
+}
+
+/// Scores every planner on every scene. `progress` is called once per scene for the caches and once per scene
+/// and planner for the scores (`scenes × (1 + planners)` calls in all). A scene whose cache cannot be built, or
+/// that a planner cannot plan, is a row with an `error`; the others are still scored.
+pub fn evaluate(
+    set: &SceneSet,
+    planners: &[&dyn ScenePlanner],
+    opts: V2Options,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<PlannerScores> {
+    let scenes = &set.scenes;
+    let caches: Vec<Result<MetricCache, String>> = scenes
+        .par_iter()
+        .map(|s| {
+            let r = match set.maps.get(&s.map_name) {
+                None => Err(format!("unknown map {:?}", s.map_name)),
+                Some(m) => MetricCache::from_scene(s, m).map_err(|e| format!("metric cache: {e}")),
+            };
+            progress();
+            r
+        })
+        .collect();
+    // EC pairs each scene with the scene of the previous frame of its log, when the set has it.
+    let index: BTreeMap<&str, usize> = scenes.iter().enumerate().map(|(i, s)| (s.token.as_str(), i)).collect();
+    let prev_of: Vec<Option<usize>> = scenes
+        .iter()
+        .map(|s| {
+            let ci = s.current_index();
+            ci.checked_sub(1).and_then(|p| index.get(s.frames[p].token.as_str()).copied())
+        })
+        .collect();
+    planners
+        .iter()
+        .map(|planner| {
+            let plans: Vec<Result<Vec<[f64; 3]>, String>> = scenes
+                .par_iter()
+                .zip(&caches)
+                .map(|(s, c)| match c {
+                    Err(e) => Err(e.clone()),
+                    Ok(c) => planner.plan(s, c).map_err(|e| format!("planner {}: {e}", planner.name())),
+                })
+                .collect();
+            let with_plan = |i: usize| -> Result<MetricCache, String> {
+                let c = caches[i].as_ref().map_err(Clone::clone)?;
+                let t = plans[i].as_ref().map_err(Clone::clone)?;
+                Ok(MetricCache { trajectory: t.clone(), prev: None, ..c.clone() })
+            };
+            let rows = (0..scenes.len())
+                .into_par_iter()
+                .map(|i| {
+                    let token = scenes[i].token.clone();
+                    let trajectory = plans[i].as_ref().cloned().unwrap_or_default();
+                    let scored = with_plan(i).and_then(|mut c| {
+                        if let Some(p) = prev_of[i].and_then(|p| with_plan(p).ok()) {
+                            c.prev = Some(Box::new(p));
+                        }
+                        let prepared = PreparedCache::new(&c).map_err(|e| e.to_string())?;
+                        let v1 = if c.has_v1_horizon() {
+                            Some(prepared.score_v1(&c.trajectory).map_err(|e| e.to_string())?.pdms)
+                        } else {
+                            None
+                        };
+                        Ok((prepared.score_v2(&c.trajectory, opts).map_err(|e| e.to_string())?, v1))
+                    });
+                    progress();
+                    match scored {
+                        Ok((r, v1)) => SceneScore { token, trajectory, v2: Some(r), pdms_v1: v1, error: None },
+                        Err(e) => SceneScore { token, trajectory, v2: None, pdms_v1: None, error: Some(e) },
+                    }
+                })
+                .collect();
+            PlannerScores { planner: planner.name(), rows }
+        })
+        .collect()
+}
+
+/// The mean of every column over the scored scenes (navsim's summary row).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// Scenes given.
+    pub scenes: usize,
+    /// Scenes with an EPDMS.
+    pub scored: usize,
+    /// Mean NC, DAC, DDC, TLC, EP, TTC, LK, HC, EC, EPDMS, in [`StageScores::NAMES`] order. EC is the mean
+    /// over the `scored_ec` scenes that have a previous frame; a column with no scene is NaN.
+    pub means: StageScores,
+    /// Scenes with an EC value.
+    pub scored_ec: usize,
+    /// Mean PDMS (v1) over the `scored_v1` scenes with 5 s of agent futures.
+    pub pdms_v1: Option<f64>,
+    /// Scenes with a PDMS (v1).
+    pub scored_v1: usize,
+}
+
+impl PlannerScores {
+    /// The summary row.
+    pub fn summary(&self) -> Summary {
+        let mut sums = [0.0f64; 10];
+        let (mut n, mut n_ec) = (0usize, 0usize);
+        for v in self.rows.iter().filter_map(|r| r.v2.as_ref()) {
+            let s = &v.scores;
+            for (acc, x) in sums.iter_mut().zip([s.nc, s.dac, s.ddc, s.tlc, s.ep, s.ttc, s.lk, s.hc]) {
+                *acc += x;
+            }
+            if let Some(ec) = v.ec {
+                sums[8] += ec;
+                n_ec += 1;
+            }
+            sums[9] += v.epdms;
+            n += 1;
+        }
+        let mean = |sum: f64, k: usize| if k == 0 { f64::NAN } else { sum / k as f64 };
+        let means = StageScores::from_columns(std::array::from_fn(|i| mean(sums[i], if i == 8 { n_ec } else { n })));
+        let v1: Vec<f64> = self.rows.iter().filter_map(|r| r.pdms_v1).collect();
+        let pdms_v1 = (!v1.is_empty()).then(|| v1.iter().sum::<f64>() / v1.len() as f64);
+        Summary { scenes: self.rows.len(), scored: n, means, scored_ec: n_ec, pdms_v1, scored_v1: v1.len() }
+    }
+
+    /// navsim's per-token CSV of a one-stage EPDMS run (`token, valid`, then [`StageScores::NAMES`]); an
+    /// unscored scene is `False` with empty cells, an absent EC an empty cell.
+    pub fn to_csv(&self) -> String {
+        let mut csv = ["token", "valid"].iter().chain(StageScores::NAMES.iter()).copied().collect::<Vec<_>>().join(",");
+        csv.push('\n');
+        for r in &self.rows {
+            match &r.v2 {
+                Some(v) => {
+                    let s = &v.scores;
+                    let cells: Vec<String> =
+                        [s.nc, s.dac, s.ddc, s.tlc, s.ep, s.ttc, s.lk, s.hc].iter().map(|x| x.to_string()).collect();
+                    let ec = v.ec.map(|e| e.to_string()).unwrap_or_default();
+                    csv += &format!("{},True,{},{ec},{}\n", r.token, cells.join(","), v.epdms);
+                }
+                None => csv += &format!("{},False{}\n", r.token, ",".repeat(StageScores::NAMES.len())),
+            }
+        }
+        csv
+    }
+}
