@@ -15,8 +15,13 @@ use std::path::{Path, PathBuf};
 pub struct LogCamera {
     /// Image path relative to `sensor_blobs/<split>/`.
     pub data_path: String,
-    /// Sensor → lidar rotation (row-major); the merged lidar frame is the ego frame.
+    /// Camera → ego rotation (row-major), despite the key's name. OpenScene's `get_cam_info_from_lidar_pc`
+    /// copies nuPlan's per-log camera extrinsic (`camera.rotation` / `camera.translation`, the camera pose in
+    /// the ego frame) into `sensor2lidar_*` without going through `lidar2ego`; navsim's `Camera` carries the
+    /// values unchanged, and its camera visualisation projects the ego-frame annotation boxes with them
+    /// directly. Composing [`LogFrame::lidar2ego_rotation`] in would apply the lidar mounting twice.
     pub sensor2lidar_rotation: [[f64; 3]; 3],
+    /// Camera → ego translation (metres); see `sensor2lidar_rotation`.
     pub sensor2lidar_translation: [f64; 3],
     pub intrinsics: [[f64; 3]; 3],
     pub distortion: [f64; 5],
@@ -47,6 +52,12 @@ pub struct LogFrame {
     pub vehicle_name: String,
     pub roadblock_ids: Vec<String>,
     pub lidar_path: Option<String>,
+    /// Lidar → ego translation (OpenScene `lidar2ego_translation`, nuPlan's `lidar` extrinsic); `None` when
+    /// the frame has no such key. navsim never reads it, and camera extrinsics do not use it (see
+    /// [`LogCamera::sensor2lidar_rotation`]).
+    pub lidar2ego_translation: Option<[f64; 3]>,
+    /// Lidar → ego rotation, quaternion w, x, y, z (OpenScene `lidar2ego_rotation`); `None` when absent.
+    pub lidar2ego_rotation: Option<[f64; 4]>,
     /// Rear-axle position, global (UTM).
     pub ego2global_translation: [f64; 3],
     /// Quaternion w, x, y, z.
@@ -150,6 +161,13 @@ impl FrameCtx<'_> {
         let xs = floats_of(v).ok_or_else(|| self.err(key, format!("expected numbers, found {}", v.type_name())))?;
         xs.try_into().map_err(|xs: Vec<f64>| self.err(key, format!("expected {N} numbers, found {}", xs.len())))
     }
+    /// Numbers of an optional key: `None` when it is absent or `None`, an error when it holds something else.
+    fn opt_floats<const N: usize>(&self, key: &str) -> Result<Option<[f64; N]>> {
+        match self.v.get(key) {
+            None | Some(Value::None) => Ok(None),
+            Some(v) => self.floats(key, v).map(Some),
+        }
+    }
     fn frame(&self) -> Result<LogFrame> {
         let roadblock_ids = match self.get("roadblock_ids")? {
             Value::List(l) | Value::Tuple(l) => l
@@ -196,6 +214,8 @@ impl FrameCtx<'_> {
             vehicle_name: self.opt_string("vehicle_name")?.unwrap_or_default(),
             roadblock_ids,
             lidar_path: self.opt_string("lidar_path")?,
+            lidar2ego_translation: self.opt_floats("lidar2ego_translation")?,
+            lidar2ego_rotation: self.opt_floats("lidar2ego_rotation")?,
             ego2global_translation: self.floats("ego2global_translation", self.get("ego2global_translation")?)?,
             ego2global_rotation: self.floats("ego2global_rotation", self.get("ego2global_rotation")?)?,
             ego_dynamic_state: self.floats("ego_dynamic_state", self.get("ego_dynamic_state")?)?,

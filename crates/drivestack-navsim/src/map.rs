@@ -4,8 +4,13 @@
 //! successor = `entry_lane_fid`, lane_index 0 = leftmost, connector polygons from
 //! `gen_lane_connectors_scaled_width_polygons`, baselines from `baseline_paths`, stop lines from the comma list.
 //!
-//! Partial: a MultiPolygon feature keeps its largest part (nuPlan's semantic layers hold single polygons);
-//! boundary kinds are a best-effort mapping of `boundary_type_fid`.
+//! Multi-part geometries follow nuplan-devkit, which keeps each feature's geometry whole: a MultiPolygon of a
+//! polygon-only layer (intersections, stop polygons, crosswalks, walkways, carpark areas, generic drivable
+//! areas, road segments) becomes one record per part sharing the feature id, so containment / intersection
+//! by id is the whole geometry's; boundaries split a MultiLineString the same way. A MultiLineString baseline
+//! path is an error, as in navsim (shapely has no `.coords` for it). Partial: a MultiPolygon of several parts
+//! in a lane-graph layer (lanes, lane connector polygons, roadblocks, roadblock connectors) is an error naming
+//! the feature, because those scene-crate types hold one polygon. Boundary kinds: see [`boundary_kind`].
 
 use crate::error::{NavsimError, Result};
 use crate::gpkg::{Feature, GeoPackage, Geometry, Prop};
@@ -81,29 +86,74 @@ impl ProjectedMap {
         NavsimError::Geometry { path: self.path.clone(), layer: layer.into(), fid, message: message.into() }
     }
 
-    fn polygon(&self, layer: &str, f: &Feature) -> Result<Polygon> {
-        let rings = match &f.geometry {
-            Some(Geometry::Polygon(r)) => r.clone(),
-            Some(Geometry::MultiPolygon(ps)) => ps
-                .iter()
-                .max_by(|a, b| ring_area(&a[0]).total_cmp(&ring_area(&b[0])))
-                .cloned()
-                .ok_or_else(|| self.err(layer, f.fid, "empty MultiPolygon"))?,
+    /// Every polygon of a polygon feature: its one Polygon, or each part of a MultiPolygon in file order.
+    /// nuplan-devkit keeps a feature's geometry whole (`map_object.polygon` is the GeoDataFrame row's geometry)
+    /// and only asks it `contains` / `intersects`, which for a MultiPolygon means "any part".
+    fn polygon_parts(&self, layer: &str, f: &Feature) -> Result<Vec<Polygon>> {
+        let parts: Vec<&Vec<Vec<[f64; 2]>>> = match &f.geometry {
+            Some(Geometry::Polygon(r)) => vec![r],
+            Some(Geometry::MultiPolygon(ps)) if !ps.is_empty() => ps.iter().collect(),
+            Some(Geometry::MultiPolygon(_)) => return Err(self.err(layer, f.fid, "empty MultiPolygon")),
             Some(g) => return Err(self.err(layer, f.fid, format!("expected a Polygon, found {}", g.type_name()))),
             None => return Err(self.err(layer, f.fid, "no geometry")),
         };
         let to_ring = |r: &Vec<[f64; 2]>| r.iter().map(|p| Point2::new(p[0], p[1])).collect::<Vec<_>>();
-        let mut it = rings.iter();
-        let ext = it.next().ok_or_else(|| self.err(layer, f.fid, "polygon without rings"))?;
-        Ok(Polygon::with_holes(to_ring(ext), it.map(to_ring).collect()))
+        parts
+            .into_iter()
+            .map(|rings| {
+                let mut it = rings.iter();
+                let ext = it.next().ok_or_else(|| self.err(layer, f.fid, "polygon without rings"))?;
+                Ok(Polygon::with_holes(to_ring(ext), it.map(to_ring).collect()))
+            })
+            .collect()
     }
 
-    fn line(&self, layer: &str, f: &Feature) -> Result<Polyline> {
+    /// The one polygon of a lane-graph feature (lane, lane connector, roadblock, roadblock connector), whose
+    /// scene-crate type holds a single polygon. A one-part MultiPolygon is that part; a MultiPolygon of several
+    /// parts is an error naming the feature: navsim would use the whole geometry, and keeping any one part
+    /// (or duplicating the graph node) would be silently wrong.
+    fn single_polygon(&self, layer: &str, f: &Feature, what: &str) -> Result<Polygon> {
+        let mut parts = self.polygon_parts(layer, f)?;
+        match parts.len() {
+            1 => Ok(parts.remove(0)),
+            n => Err(self.err(
+                layer,
+                f.fid,
+                format!(
+                    "a MultiPolygon of {n} parts: navsim uses the whole geometry, but a {what} holds one polygon \
+                     (unsupported, rather than keeping one part)"
+                ),
+            )),
+        }
+    }
+
+    /// A baseline path. nuplan-devkit reads its vertices with `linestring.coords`
+    /// (`extract_discrete_polyline`), which shapely refuses for multi-part geometries, so a MultiLineString
+    /// baseline fails in navsim too: it is an error here, naming the feature.
+    fn baseline(&self, layer: &str, f: &Feature) -> Result<Polyline> {
         match &f.geometry {
-            Some(Geometry::LineString(l)) => Ok(Polyline::new(l.iter().map(|p| Point2::new(p[0], p[1])).collect())),
-            Some(Geometry::MultiLineString(ls)) => {
-                Ok(Polyline::new(ls.iter().flatten().map(|p| Point2::new(p[0], p[1])).collect()))
-            }
+            Some(Geometry::LineString(l)) => Ok(to_polyline(l)),
+            Some(Geometry::MultiLineString(ls)) => Err(self.err(
+                layer,
+                f.fid,
+                format!(
+                    "a MultiLineString baseline of {} parts: nuplan-devkit reads baseline vertices with `.coords`, \
+                     which multi-part geometries do not have (navsim fails on it too)",
+                    ls.len()
+                ),
+            )),
+            Some(g) => Err(self.err(layer, f.fid, format!("expected a LineString, found {}", g.type_name()))),
+            None => Err(self.err(layer, f.fid, "no geometry")),
+        }
+    }
+
+    /// Every line of a line feature that navsim never reads (`boundaries`): its LineString, or each part of a
+    /// MultiLineString in file order.
+    fn line_parts(&self, layer: &str, f: &Feature) -> Result<Vec<Polyline>> {
+        match &f.geometry {
+            Some(Geometry::LineString(l)) => Ok(vec![to_polyline(l)]),
+            Some(Geometry::MultiLineString(ls)) if !ls.is_empty() => Ok(ls.iter().map(|l| to_polyline(l)).collect()),
+            Some(Geometry::MultiLineString(_)) => Err(self.err(layer, f.fid, "empty MultiLineString")),
             Some(g) => Err(self.err(layer, f.fid, format!("expected a LineString, found {}", g.type_name()))),
             None => Err(self.err(layer, f.fid, "no geometry")),
         }
@@ -119,7 +169,7 @@ impl ProjectedMap {
         let mut lane_baselines: BTreeMap<MapId, Polyline> = BTreeMap::new();
         let mut conn_baselines: BTreeMap<MapId, Polyline> = BTreeMap::new();
         for f in self.layer("baseline_paths") {
-            let line = self.line("baseline_paths", f)?;
+            let line = self.baseline("baseline_paths", f)?;
             if let Some(l) = id(f, "lane_fid") {
                 lane_baselines.insert(l, line);
             } else if let Some(c) = id(f, "lane_connector_fid") {
@@ -148,7 +198,7 @@ impl ProjectedMap {
                 roadblock_id: id(f, "lane_group_fid")
                     .ok_or_else(|| self.err("lanes_polygons", f.fid, "no lane_group_fid"))?,
                 index: id(f, "lane_index").unwrap_or(0) as u32,
-                polygon: self.polygon("lanes_polygons", f)?,
+                polygon: self.single_polygon("lanes_polygons", f, "lane")?,
                 baseline,
                 speed_limit_mps: speed(f),
                 left_boundary_id: id(f, "left_boundary_fid").unwrap_or(0),
@@ -178,7 +228,7 @@ impl ProjectedMap {
         for f in conn_feats {
             let cid = fid(f);
             let polygon = match conn_polys.get(&cid) {
-                Some(p) => self.polygon("gen_lane_connectors_scaled_width_polygons", p)?,
+                Some(p) => self.single_polygon("gen_lane_connectors_scaled_width_polygons", p, "lane connector")?,
                 None => {
                     return Err(self.err(
                         "lane_connectors",
@@ -189,7 +239,7 @@ impl ProjectedMap {
             };
             let baseline = match conn_baselines.get(&cid) {
                 Some(b) => b.clone(),
-                None => self.line("lane_connectors", f)?,
+                None => self.baseline("lane_connectors", f)?,
             };
             let stop_line_ids = f
                 .properties
@@ -224,7 +274,7 @@ impl ProjectedMap {
             let rid = fid(f);
             roadblock_connectors.push(RoadblockConnector {
                 id: rid,
-                polygon: self.polygon("lane_group_connectors", f)?,
+                polygon: self.single_polygon("lane_group_connectors", f, "roadblock connector")?,
                 from_roadblock: id(f, "from_lane_group_fid").unwrap_or(0),
                 to_roadblock: id(f, "to_lane_group_fid").unwrap_or(0),
                 intersection_id: id(f, "intersection_fid"),
@@ -243,67 +293,59 @@ impl ProjectedMap {
             members.sort_by_key(|l| (l.index, l.id));
             roadblocks.push(Roadblock {
                 id: rid,
-                polygon: self.polygon("lane_groups_polygons", f)?,
+                polygon: self.single_polygon("lane_groups_polygons", f, "roadblock")?,
                 lane_ids: members.iter().map(|l| l.id).collect(),
                 incoming: roadblock_connectors.iter().filter(|c| c.to_roadblock == rid).map(|c| c.id).collect(),
                 outgoing: roadblock_connectors.iter().filter(|c| c.from_roadblock == rid).map(|c| c.id).collect(),
             });
         }
 
-        let intersections = self
-            .layer("intersections")
-            .iter()
-            .map(|f| {
-                Ok(Intersection {
+        // Polygon-only layers: a MultiPolygon feature becomes one record per part, all with the feature's id, so
+        // that "some record of this id contains / intersects" is shapely's answer for the whole geometry.
+        let mut intersections = Vec::new();
+        for f in self.layer("intersections") {
+            for polygon in self.polygon_parts("intersections", f)? {
+                intersections.push(Intersection {
                     id: fid(f),
-                    polygon: self.polygon("intersections", f)?,
+                    polygon,
                     signalized: id(f, "intersection_type_fid") == Some(1),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
+                });
+            }
+        }
 
-        let stop_lines = self
-            .layer("stop_polygons")
-            .iter()
-            .map(|f| {
-                let sid = fid(f);
-                Ok(StopLine {
-                    id: sid,
-                    polygon: self.polygon("stop_polygons", f)?,
-                    kind: match id(f, "stop_polygon_type_fid") {
-                        Some(0) => StopLineKind::PedCrossing,
-                        Some(1) => StopLineKind::StopSign,
-                        Some(3) => StopLineKind::TurnStop,
-                        Some(4) => StopLineKind::Yield,
-                        _ => StopLineKind::TrafficLight,
-                    },
-                    lane_connector_ids: lane_connectors
-                        .iter()
-                        .filter(|c| c.stop_line_ids.contains(&sid))
-                        .map(|c| c.id)
-                        .collect(),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let mut stop_lines = Vec::new();
+        for f in self.layer("stop_polygons") {
+            let sid = fid(f);
+            let kind = match id(f, "stop_polygon_type_fid") {
+                Some(0) => StopLineKind::PedCrossing,
+                Some(1) => StopLineKind::StopSign,
+                Some(3) => StopLineKind::TurnStop,
+                Some(4) => StopLineKind::Yield,
+                _ => StopLineKind::TrafficLight,
+            };
+            let lane_connector_ids: Vec<MapId> =
+                lane_connectors.iter().filter(|c| c.stop_line_ids.contains(&sid)).map(|c| c.id).collect();
+            for polygon in self.polygon_parts("stop_polygons", f)? {
+                stop_lines.push(StopLine { id: sid, polygon, kind, lane_connector_ids: lane_connector_ids.clone() });
+            }
+        }
 
         let areas = |layer: &str| -> Result<Vec<Area>> {
-            self.layer(layer).iter().map(|f| Ok(Area { id: fid(f), polygon: self.polygon(layer, f)? })).collect()
+            let mut out = Vec::new();
+            for f in self.layer(layer) {
+                out.extend(self.polygon_parts(layer, f)?.into_iter().map(|polygon| Area { id: fid(f), polygon }));
+            }
+            Ok(out)
         };
-        let boundaries = self
-            .layer("boundaries")
-            .iter()
-            .map(|f| {
-                Ok(Boundary {
-                    id: fid(f),
-                    kind: match id(f, "boundary_type_fid") {
-                        Some(0) => BoundaryKind::LaneDivider,
-                        Some(1) => BoundaryKind::Median,
-                        _ => BoundaryKind::RoadEdge,
-                    },
-                    line: self.line("boundaries", f)?,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let mut boundaries = Vec::new();
+        for f in self.layer("boundaries") {
+            let kind = boundary_kind(id(f, "boundary_type_fid"));
+            boundaries.extend(self.line_parts("boundaries", f)?.into_iter().map(|line| Boundary {
+                id: fid(f),
+                kind,
+                line,
+            }));
+        }
 
         Ok(MapLayers {
             name: name.to_string(),
@@ -323,9 +365,24 @@ impl ProjectedMap {
     }
 }
 
-fn ring_area(r: &[[f64; 2]]) -> f64 {
-    let n = r.len();
-    (0..n).map(|i| r[i][0] * r[(i + 1) % n][1] - r[(i + 1) % n][0] * r[i][1]).sum::<f64>().abs() / 2.0
+/// The kind of a `boundaries` feature from its `boundary_type_fid`.
+///
+/// nuplan-devkit defines no enum for this column and navsim never reads the layer. What is known comes from
+/// public converters of the real nuPlan maps (ScenarioNet / MetaDrive, py123d, tactics2d), which agree on
+/// 0 = dashed white line, 2 = solid white line, 3 = unknown (no painted line); ScenarioNet's converter raises
+/// on any other code for the lane boundaries it converts, which suggests the real maps use only these three.
+/// nuPlan has no yellow (direction-separating) code, so no boundary is a [`BoundaryKind::Median`]. Mapping:
+/// 0 → lane divider (dashed), 2 → road edge (the solid edge line), 3 and any other code → road edge (an
+/// unpainted lane-group edge, usually a curb). Partial: the scene crate has no "unpainted" kind.
+pub fn boundary_kind(boundary_type_fid: Option<MapId>) -> BoundaryKind {
+    match boundary_type_fid {
+        Some(0) => BoundaryKind::LaneDivider,
+        _ => BoundaryKind::RoadEdge,
+    }
+}
+
+fn to_polyline(l: &[[f64; 2]]) -> Polyline {
+    Polyline::new(l.iter().map(|p| Point2::new(p[0], p[1])).collect())
 }
 
 /// Reads the map of a location under a nuPlan maps root and returns its semantic layers, named `location`.

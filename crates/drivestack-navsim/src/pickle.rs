@@ -8,6 +8,9 @@
 //! - protocol ≤ 4 (`ndarray.__reduce__`): `numpy.core.multiarray._reconstruct(ndarray, (0,), b'b')` followed by
 //!   `BUILD` with the state `(version, shape, dtype, is_fortran, raw bytes)`.
 //!
+//! Both `numpy.core.*` (numpy 1, as in the OpenScene logs) and `numpy._core.*` (numpy 2) names are accepted;
+//! protocol ≤ 2 spells an empty `bytes` (the buffer of an empty array) as `__builtin__.bytes()`.
+//!
 //! dtypes are `numpy.dtype(code, align, copy)` objects whose `BUILD` state carries the byte order. Any other
 //! global, or an opcode outside the implemented set, is an error that names it: nothing is ever executed.
 
@@ -621,6 +624,8 @@ fn reduce(callable: &V, args: &V, pos: usize) -> Result<V, PickleError> {
                 ArrayData::Str(mut v) => Value::Str(v.remove(0)),
             }))
         }
+        // Protocol ≤ 2 writes an empty `bytes` (e.g. the buffer of an empty array) as `bytes()`.
+        "__builtin__.bytes" | "builtins.bytes" if args.is_empty() => Ok(V::Plain(Value::Bytes(Vec::new()))),
         "_codecs.encode" => {
             let s = args.first().and_then(V::as_str).ok_or_else(|| bad("_codecs.encode needs a string"))?;
             Ok(V::Plain(Value::Bytes(s.chars().map(|c| c as u32 as u8).collect())))

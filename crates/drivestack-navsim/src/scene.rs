@@ -6,10 +6,10 @@
 //! frame's token.
 
 use crate::error::{NavsimError, Result};
-use crate::log::{read_log, LogFrame};
+use crate::log::{read_log, LogCamera, LogFrame};
 use drivestack_scene::geom::{Point2, Pose2, Pose3};
 use drivestack_scene::{
-    Agent, AgentKind, Camera, DrivingCommand, EgoStatus, Frame, LightState, Scene, TrafficLightStatus,
+    Agent, AgentKind, Camera, CameraName, DrivingCommand, EgoStatus, Frame, LightState, Scene, TrafficLightStatus,
 };
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -240,14 +240,7 @@ impl NavsimScene {
             .iter()
             .map(|(&name, c)| {
                 let (width, height) = image_size(&c.data_path).unwrap_or((1920, 1080));
-                Camera {
-                    name,
-                    width,
-                    height,
-                    intrinsics: c.intrinsics,
-                    distortion: c.distortion,
-                    sensor_to_ego: Pose3 { rotation: c.sensor2lidar_rotation, translation: c.sensor2lidar_translation },
-                }
+                camera_to_scene(name, c, width, height)
             })
             .collect();
         Ok(Scene {
@@ -260,6 +253,20 @@ impl NavsimScene {
             cameras,
             situations: Vec::new(),
         })
+    }
+}
+
+/// One OpenScene camera as a scene-crate [`Camera`] of `width` × `height` pixels. `sensor_to_ego` is
+/// `sensor2lidar_*` unchanged, as navsim uses it: OpenScene stores nuPlan's camera → ego extrinsic under that
+/// name, so the frame's `lidar2ego` is not composed in (see [`LogCamera::sensor2lidar_rotation`]).
+pub fn camera_to_scene(name: CameraName, c: &LogCamera, width: u32, height: u32) -> Camera {
+    Camera {
+        name,
+        width,
+        height,
+        intrinsics: c.intrinsics,
+        distortion: c.distortion,
+        sensor_to_ego: Pose3 { rotation: c.sensor2lidar_rotation, translation: c.sensor2lidar_translation },
     }
 }
 
