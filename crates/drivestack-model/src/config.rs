@@ -507,7 +507,7 @@ impl Qwen3VlConfig {
 mod tests {
     use super::*;
 
-    const REF: &str = "../../../shared/reference/qwen3vl-tiny/model/config.json";
+    const REF: &str = "tests/reference/qwen3vl-tiny/model/config.json";
 
     fn reference_config() -> Qwen3VlConfig {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(REF);

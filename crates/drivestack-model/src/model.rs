@@ -240,7 +240,7 @@ impl Qwen3Vl {
 }
 
 /// The causal (plus key-padding) mask `[B, 1, L, past+L]`, true where attention is not allowed.
-fn causal_mask(
+pub(crate) fn causal_mask(
     b: usize,
     l: usize,
     past: usize,

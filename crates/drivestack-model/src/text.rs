@@ -153,8 +153,23 @@ impl DecoderLayer {
         h: Tensor<3>,
         ctx: &LayerContext,
         cache: Option<&mut Option<LayerCache>>,
-        mut trace: Option<&mut Trace>,
+        trace: Option<&mut Trace>,
     ) -> Tensor<3> {
+        self.forward_attn(i, h, ctx, cache, trace, false).0
+    }
+
+    /// [`DecoderLayer::forward`] that also returns the attention probabilities `[B, Hq, L, S]` (after the mask and
+    /// softmax, over all `S` held keys) when `want_probs`. The computation is the same either way: the
+    /// probabilities are a tensor the attention computes anyway.
+    pub fn forward_attn(
+        &self,
+        i: usize,
+        h: Tensor<3>,
+        ctx: &LayerContext,
+        cache: Option<&mut Option<LayerCache>>,
+        mut trace: Option<&mut Trace>,
+        want_probs: bool,
+    ) -> (Tensor<3>, Option<Tensor<4>>) {
         let [b, l, _] = h.dims();
         let (hq, hkv, hd) = (self.heads, self.kv_heads, self.head_dim);
         let g = hq / hkv;
@@ -200,7 +215,9 @@ impl DecoderLayer {
             Some(m) => scores.mask_fill(m.clone(), f32::MIN),
             None => scores,
         };
-        let probs = activation::softmax(scores, 3).reshape([b, hkv, g * l, s]);
+        let probs4 = activation::softmax(scores, 3);
+        let kept = want_probs.then(|| probs4.clone());
+        let probs = probs4.reshape([b, hkv, g * l, s]);
         let a = probs.matmul(v).reshape([b, hq, l, hd]).swap_dims(1, 2).reshape([b, l, hq * hd]);
         let attn = self.o_proj.forward(a);
         let h = h + attn.clone();
@@ -213,7 +230,7 @@ impl DecoderLayer {
             t.put(format!("text.layer.{i}.post_attention_layernorm"), &x);
             t.put(format!("text.layer.{i}.mlp"), &mlp);
         }
-        h + mlp
+        (h + mlp, kept)
     }
 }
 

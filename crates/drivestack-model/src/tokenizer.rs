@@ -41,6 +41,26 @@ impl TextTokenizer {
         self.inner.decode(ids, skip_special).map_err(|e| ModelError::Tokenizer(e.to_string()))
     }
 
+    /// Size of the vocabulary, added tokens included.
+    pub fn vocab_size(&self) -> usize {
+        self.inner.get_vocab_size(true)
+    }
+
+    /// The `tokenizer.json` text of this tokenizer.
+    pub fn to_json(&self) -> Result<String> {
+        self.inner.to_string(false).map_err(|e| ModelError::Tokenizer(e.to_string()))
+    }
+
+    /// A copy with `tokens` appended as special tokens (ids from the current vocabulary size on, in order);
+    /// tokens already present keep their ids.
+    pub fn with_added_tokens(&self, tokens: &[String]) -> TextTokenizer {
+        let mut inner = self.inner.clone();
+        let added: Vec<tokenizers::AddedToken> =
+            tokens.iter().map(|t| tokenizers::AddedToken::from(t.clone(), true)).collect();
+        inner.add_special_tokens(&added);
+        TextTokenizer { inner }
+    }
+
     /// The id of a token string, if it is in the vocabulary.
     pub fn token_id(&self, token: &str) -> Option<u32> {
         self.inner.token_to_id(token)

@@ -93,8 +93,9 @@ impl Merger {
         self.fc2.export(&format!("{p}.linear_fc2"), out);
     }
 
-    /// `[N, D_v] -> [N / M², D]`; also returns the main merger's per-patch norm output for tracing.
-    fn forward(&self, x: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>) {
+    /// `[N, D_v] -> [N / M², D]` (rows in merge-block order); also returns the main merger's per-patch norm output
+    /// for tracing.
+    pub fn forward(&self, x: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>) {
         let [n, d] = x.dims();
         let (x, normed) = if self.postshuffle {
             (self.norm.forward(x.reshape([n / self.unit, d * self.unit])), None)

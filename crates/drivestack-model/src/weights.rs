@@ -328,7 +328,7 @@ mod tests {
 
     #[test]
     fn the_real_checkpoint_name_lists_are_canonical() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/qwen3vl-tiny/checkpoint-names");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/qwen3vl-tiny/checkpoint-names");
         for file in ["weights_qwen3vl_2b.txt", "weights_qwen3vl_4b.txt", "weights_tiny.txt"] {
             let text = std::fs::read_to_string(dir.join(file)).expect("name list");
             let mut n = 0;

@@ -206,6 +206,11 @@ pub enum BenchCommand {
     /// (tokens/s) for the `small` preset.
     #[cfg(feature = "model")]
     Model(crate::commands::inspect::BenchModelArgs),
+    /// DriveStack-VLA actor latency per sample, broken down as the paper's Fig. S1: `actor_bev_encoder`,
+    /// `actor_vision_encoder`, `actor_prefill`, `actor_action_token`, `actor_first_candidate`,
+    /// `actor_further_candidate` (ms).
+    #[cfg(feature = "model")]
+    Actor(crate::commands::inspect::BenchActorArgs),
 }
 
 #[derive(Debug, Args)]

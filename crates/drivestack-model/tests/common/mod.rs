@@ -7,9 +7,10 @@ use std::path::PathBuf;
 use drivestack_model::weights::{read_i64, read_safetensors};
 use drivestack_model::{HostTensor, ModelInputs};
 
-/// The `qwen3vl-tiny` reference directory (the shared folder sits beside the repository).
+/// The `qwen3vl-tiny` reference directory (a copy of the shared reference, kept in the crate so that tests need
+/// nothing outside the repository).
 pub fn reference_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/qwen3vl-tiny")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/reference/qwen3vl-tiny")
 }
 
 /// Every float tensor of `reference.safetensors` (integers widened to f32).

@@ -55,6 +55,19 @@ pub struct BenchModelArgs {
     pub json: bool,
 }
 
+#[derive(Debug, Args)]
+pub struct BenchActorArgs {
+    /// Actor preset (`tiny`, `small`; `paper` needs the 4B weights' memory).
+    #[arg(long, default_value = "small")]
+    pub preset: String,
+    /// Measured runs (after one warm-up run).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// `drivestack inspect …`.
 pub fn run(c: &InspectCommand) -> Result<ExitCode> {
     match c {
@@ -100,6 +113,25 @@ pub fn bench_model(args: &BenchModelArgs) -> Result<ExitCode> {
             .with("threads", threads)
             .with("decode_tokens", args.decode_tokens)
             .print(args.json);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bench actor`: one-sample latency of the DriveStack-VLA actor broken down as the paper's Fig. S1 (BEV encoder,
+/// vision encoder, prefill, one action token, first candidate, further candidate from the shared prefix).
+pub fn bench_actor(args: &BenchActorArgs) -> Result<ExitCode> {
+    if args.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let records = drivestack_model::actor::bench::run(&args.preset, args.runs)
+        .with_context(|| format!("benchmarking the `{}` actor preset", args.preset))?;
+    for r in records {
+        let mut m = Measurement::from_values(&r.name, "ms", &[r.value_ms])
+            .with("preset", args.preset.as_str())
+            .with("threads", rayon::current_num_threads());
+        // The library reports the median of its timed runs (min and max are that median too).
+        m.runs = r.runs;
+        m.print(args.json);
     }
     Ok(ExitCode::SUCCESS)
 }

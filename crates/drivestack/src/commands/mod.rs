@@ -35,5 +35,7 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Inspect(c) => inspect::run(&c),
         #[cfg(feature = "model")]
         Command::Bench(BenchCommand::Model(a)) => inspect::bench_model(&a),
+        #[cfg(feature = "model")]
+        Command::Bench(BenchCommand::Actor(a)) => inspect::bench_actor(&a),
     }
 }

@@ -1,0 +1,573 @@
+//! The DriveStack-VLA actor: Qwen3-VL (vision tower + decoder) with a BEV branch whose tokens enter the sequence
+//! and whose layer-specific projections join the camera DeepStack memory `V_ℓ = [Z_cam_ℓ ; Z_bev_ℓ]`.
+//!
+//! One forward pass computes what a [`ActorRequest`] asks for and nothing else, with gradients when the weights
+//! live on an autodiff device: action-token logits, last-layer hidden states with the environment-token positions
+//! (for the critic), attention probabilities of chosen layers for the action queries (for L_attn), and the
+//! projected camera-token embeddings (for L_mask). The paired pass (real and rasterized front image) is a batch
+//! of two that shares the text, the BEV and everything else.
+
+use std::ops::Range;
+use std::path::Path;
+
+use burn::module::{Module, Param};
+use burn::tensor::{activation, Device, Tensor, TensorData};
+use drivestack_scene::{Camera, DrivingCommand};
+use drivestack_tokenizer::segment::TOKENS_PER_TRAJECTORY;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::bev::{BevEncoder, PreviousBev};
+use super::config::{ActorConfig, BevMode};
+use super::init::Init;
+use super::projector::{new_bev_merger, project};
+use super::prompt::{build_prompt, EgoEncoding, EgoState, PromptLayout, PromptSpec, SpecialIds, EGO_FEATURES};
+use crate::checkpoint::random_weights;
+use crate::error::{ModelError, Result};
+use crate::layers::{gelu_erf, tensor_from, Dense};
+use crate::model::{causal_mask, Qwen3Vl};
+use crate::positions::{mrope_tables, rope_index, PositionIds};
+use crate::text::{KvCache, LayerContext};
+use crate::tokenizer::TextTokenizer;
+use crate::vision::Merger;
+
+/// A CHW uint8 image.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChwImage {
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+    /// `3 * height * width` bytes, channel-major.
+    pub data: Vec<u8>,
+}
+
+impl ChwImage {
+    /// From an `image` crate RGB image.
+    pub fn from_rgb(img: &image::RgbImage) -> Self {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let mut data = vec![0u8; 3 * w * h];
+        for (i, px) in img.pixels().enumerate() {
+            for c in 0..3 {
+                data[c * w * h + i] = px.0[c];
+            }
+        }
+        ChwImage { width: w, height: h, data }
+    }
+}
+
+/// One observation.
+#[derive(Debug, Clone)]
+pub struct Observation {
+    /// Driving command.
+    pub command: DrivingCommand,
+    /// Ego state.
+    pub ego: EgoState,
+    /// Front image at the configured `front_size` (the real one).
+    pub front: ChwImage,
+    /// The rasterized front image for the paired pass (batch row 1), if any.
+    pub raster_front: Option<ChwImage>,
+    /// Images of the BEV cameras at the BEV image size, in `bev_cameras` order.
+    pub bev_images: Vec<ChwImage>,
+    /// Their calibrations for that image size ([`Camera::fitted`] for images drawn by the rasterizer, which fits
+    /// the calibration that way; [`Camera::resized`] for plainly scaled photos).
+    pub bev_calibrations: Vec<Camera>,
+    /// The previous frame's BEV for the temporal self-attention.
+    pub previous_bev: Option<PreviousBev>,
+}
+
+/// What a forward pass should compute.
+#[derive(Debug, Clone, Default)]
+pub struct ActorRequest {
+    /// The 2S action ids to teacher-force (their end token is appended); `None` = the prompt only.
+    pub targets: Option<Vec<u32>>,
+    /// Logits of the positions that predict the action tail (`[B, 2S + 1, V]`; with no targets, the last
+    /// prompt position's `[B, 1, V]`).
+    pub action_logits: bool,
+    /// Last-layer (final-norm) hidden states and the environment-token positions.
+    pub hidden: bool,
+    /// Decoder layers whose attention of the action queries over all keys to return.
+    pub attention_layers: Vec<usize>,
+    /// The camera-token embeddings after the merger (what the sequence receives).
+    pub camera_embeddings: bool,
+    /// Turns every DeepStack add off (camera and BEV), for ablations and tests.
+    pub no_deepstack: bool,
+}
+
+/// Attention probabilities of one layer.
+#[derive(Debug, Clone)]
+pub struct AttentionMap {
+    /// Decoder layer.
+    pub layer: usize,
+    /// `[B, heads, queries, keys]` over all keys; the queries are the action-tail positions (or the last
+    /// prompt position without targets).
+    pub probs: Tensor<4>,
+    /// Key positions of the camera tokens (`probs.narrow(3, camera.start, camera.len())` is the camera slice).
+    pub camera: Range<usize>,
+}
+
+impl AttentionMap {
+    /// The camera-key slice `[B, heads, queries, N_cam]`.
+    pub fn camera_probs(&self) -> Tensor<4> {
+        self.probs.clone().narrow(3, self.camera.start, self.camera.len())
+    }
+}
+
+/// What a forward pass returns.
+pub struct ActorOutput {
+    /// The sequence layout.
+    pub layout: PromptLayout,
+    /// MRoPE positions used.
+    pub positions: PositionIds,
+    /// See [`ActorRequest::action_logits`].
+    pub action_logits: Option<Tensor<3>>,
+    /// Final-norm hidden states `[B, L, D]`.
+    pub hidden: Option<Tensor<3>>,
+    /// Positions of the environment tokens (camera, then BEV).
+    pub env_positions: Vec<usize>,
+    /// One map per requested layer.
+    pub attention: Vec<AttentionMap>,
+    /// `[B, N_cam, D]`.
+    pub camera_embeddings: Option<Tensor<3>>,
+    /// The BEV map `[1, H*W, C]` (feed it as the next frame's [`PreviousBev`]); `None` without BEV.
+    pub bev: Option<Tensor<3>>,
+}
+
+/// The ego-state embedding (used in [`EgoEncoding::Embedding`]): a 2-layer MLP to the decoder width.
+#[derive(Module, Debug)]
+pub struct EgoEmbedding {
+    /// Features -> D.
+    pub fc1: Dense,
+    /// D -> D.
+    pub fc2: Dense,
+}
+
+/// The actor.
+#[derive(Module, Debug)]
+pub struct Actor {
+    /// Vision tower, decoder and head.
+    pub vlm: Qwen3Vl,
+    /// The BEV encoder (absent in [`BevMode::NoBev`]).
+    pub bev: Option<BevEncoder>,
+    /// `P_bev` for the input BEV tokens.
+    pub bev_merger: Option<Merger>,
+    /// `P_bev` per DeepStack layer (empty unless [`BevMode::DeepStack`]).
+    pub bev_deepstack: Vec<Merger>,
+    /// The ego embedding (only in [`EgoEncoding::Embedding`]).
+    pub ego_embed: Option<EgoEmbedding>,
+    /// The configuration.
+    #[module(skip)]
+    pub config: ActorConfig,
+    /// Marker ids.
+    #[module(skip)]
+    pub special: SpecialIds,
+}
+
+/// Encoded inputs shared by a forward pass and generation (embeddings with camera, BEV and ego rows filled in,
+/// the DeepStack memory, positions): what the encoders produce before the decoder runs.
+pub struct Prepared {
+    layout: PromptLayout,
+    positions: PositionIds,
+    h: Tensor<3>,
+    placed: Vec<Tensor<3>>,
+    camera_embeddings: Tensor<3>,
+    bev: Option<Tensor<3>>,
+}
+
+/// Concatenates `base` rows with `parts` spliced in at their ranges (sorted, disjoint): `[B, L, D]`.
+fn splice(base: Tensor<3>, parts: Vec<(Range<usize>, Tensor<3>)>) -> Tensor<3> {
+    let l = base.dims()[1];
+    let mut pieces = Vec::new();
+    let mut at = 0;
+    for (r, t) in parts {
+        if r.is_empty() {
+            continue;
+        }
+        if r.start > at {
+            pieces.push(base.clone().narrow(1, at, r.start - at));
+        }
+        pieces.push(t);
+        at = r.end;
+    }
+    if at < l {
+        pieces.push(base.narrow(1, at, l - at));
+    }
+    Tensor::cat(pieces, 1)
+}
+
+/// Normalises CHW bytes to `[-1, 1]` floats.
+fn normalized(img: &ChwImage) -> Vec<f32> {
+    img.data.iter().map(|&v| v as f32 / 127.5 - 1.0).collect()
+}
+
+impl Actor {
+    /// A fresh actor: the decoder and vision tower from a seeded random checkpoint (token embedding rescaled to
+    /// std 0.02), the BEV parts from `seed + 1`.
+    pub fn new(config: ActorConfig, special: SpecialIds, seed: u64, device: &Device) -> Result<Self> {
+        config.validate().map_err(ModelError::Input)?;
+        let mut w = random_weights(&config.vlm, seed);
+        // The seeded checkpoint is O(1) everywhere; for training from scratch the token embedding (and so the tied
+        // head) takes a language model's usual 0.02 scale, so the untrained logits are near uniform.
+        for name in ["model.language_model.embed_tokens.weight", "lm_head.weight"] {
+            let found = w.iter().find(|(n, _)| *n == name).map(|(_, t)| t.clone());
+            if let Some(t) = found {
+                let std = (t.data.iter().map(|x| x * x).sum::<f32>() / t.data.len().max(1) as f32).sqrt().max(1e-12);
+                let data = t.data.iter().map(|x| x * 0.02 / std).collect();
+                w.insert(name, crate::weights::HostTensor::new(t.shape.clone(), data));
+            }
+        }
+        let vlm = Qwen3Vl::from_weights(config.vlm.clone(), &w, device)?;
+        Self::with_vlm(vlm, config, special, seed.wrapping_add(1))
+    }
+
+    /// The actor around an existing (e.g. pretrained) Qwen3-VL; the BEV parts and the ego embedding are fresh
+    /// from `seed`.
+    pub fn with_vlm(vlm: Qwen3Vl, config: ActorConfig, special: SpecialIds, seed: u64) -> Result<Self> {
+        config.validate().map_err(ModelError::Input)?;
+        if vlm.config != config.vlm {
+            return Err(ModelError::Input("the Qwen3-VL's configuration differs from the actor's".into()));
+        }
+        let device = vlm.device();
+        let mut init = Init::new(seed, &device);
+        let d = config.vlm.text.hidden_size;
+        let c = config.bev.dim();
+        let (bev, bev_merger) = if config.mode.has_bev_tokens() {
+            (Some(BevEncoder::new(&config.bev, &mut init)?), Some(new_bev_merger(&mut init, c, d, false)))
+        } else {
+            (None, None)
+        };
+        let bev_deepstack = if config.mode == BevMode::DeepStack {
+            config.deepstack_layers().iter().map(|_| new_bev_merger(&mut init, c, d, true)).collect()
+        } else {
+            Vec::new()
+        };
+        let ego_embed = (config.ego == EgoEncoding::Embedding)
+            .then(|| EgoEmbedding { fc1: init.dense(EGO_FEATURES, d, true), fc2: init.dense(d, d, true) });
+        Ok(Actor { vlm, bev, bev_merger, bev_deepstack, ego_embed, config, special })
+    }
+
+    /// Loads a Hugging Face Qwen3-VL checkpoint directory into the actor: the tower and decoder from the
+    /// checkpoint, the embedding and head extended with fresh rows for the action tokens when the checkpoint's
+    /// vocabulary is shorter than the action layout, the BEV parts fresh from `seed`. `config.vlm` is replaced by
+    /// the checkpoint's configuration (with the extended vocabulary).
+    pub fn from_pretrained(
+        dir: &Path,
+        mut config: ActorConfig,
+        tokenizer: &TextTokenizer,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self> {
+        let mut vlm = Qwen3Vl::load_dir(dir, device)?;
+        let need = config.vocab.len() as usize;
+        if vlm.config.text.vocab_size < need {
+            extend_vocab(&mut vlm, need, seed);
+        }
+        config.vlm = vlm.config.clone();
+        let special = SpecialIds::from_tokenizer(tokenizer)?;
+        Self::with_vlm(vlm, config, special, seed.wrapping_add(1))
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> Device {
+        self.vlm.device()
+    }
+
+    /// The prompt layout of an observation (`targets`: the 2S action ids to append).
+    pub fn layout(&self, tok: &TextTokenizer, obs: &Observation, targets: Option<&[u32]>) -> Result<PromptLayout> {
+        let c = &self.config;
+        let spec = PromptSpec {
+            command: obs.command,
+            ego: obs.ego,
+            ego_encoding: c.ego,
+            camera_grid: c.camera_grid(),
+            bev_grid: c.mode.has_bev_tokens().then_some([1, c.bev.bev_h, c.bev.bev_w]),
+            merge: c.vlm.vision.spatial_merge_size,
+        };
+        build_prompt(tok, &self.special, &spec, targets, &c.vocab)
+    }
+
+    /// The BEV map `[1, H*W, C]` of an observation (`None` without BEV branch).
+    pub fn encode_bev(&self, obs: &Observation) -> Result<Option<Tensor<3>>> {
+        let Some(enc) = &self.bev else { return Ok(None) };
+        let bc = &self.config.bev;
+        let (w, h) = (bc.image_size.0 as usize, bc.image_size.1 as usize);
+        if obs.bev_images.len() != bc.cameras || obs.bev_images.iter().any(|i| (i.width, i.height) != (w, h)) {
+            return Err(ModelError::Input(format!("the BEV encoder needs {} images of {w}x{h}", bc.cameras)));
+        }
+        let data: Vec<f32> = obs.bev_images.iter().flat_map(normalized).collect();
+        let images = tensor_from(data, [bc.cameras, 3, h, w], &self.device());
+        enc.forward(images, &obs.bev_calibrations, obs.previous_bev.as_ref()).map(Some)
+    }
+
+    /// The front images' vision features: main merger output `[B * N_cam, D]` and the DeepStack taps.
+    pub fn encode_front(&self, obs: &Observation) -> Result<crate::vision::VisionOutput> {
+        let c = &self.config;
+        let proc = crate::preprocess::ImageProcessorConfig {
+            patch_size: c.vlm.vision.patch_size,
+            temporal_patch_size: c.vlm.vision.temporal_patch_size,
+            merge_size: c.vlm.vision.spatial_merge_size,
+            ..Default::default()
+        };
+        let (fw, fh) = (c.front_size.0 as usize, c.front_size.1 as usize);
+        let mut rows = Vec::new();
+        let mut grids = Vec::new();
+        for img in std::iter::once(&obs.front).chain(obs.raster_front.as_ref()) {
+            if (img.width, img.height) != (fw, fh) {
+                return Err(ModelError::Input(format!(
+                    "front images must be {fw}x{fh}, got {}x{}",
+                    img.width, img.height
+                )));
+            }
+            let p = crate::preprocess::patchify(&img.data, fh, fw, &proc)?;
+            rows.extend(p.pixel_values.data);
+            grids.push(p.grid_thw);
+        }
+        let n: usize = grids.iter().map(|g| g[1] * g[2]).sum();
+        let pixels = tensor_from(rows, [n, c.vlm.vision.patch_dim()], &self.device());
+        self.vlm.visual.forward(pixels, &grids, None)
+    }
+
+    /// Runs the encoders and builds the decoder inputs of `obs` for `req`.
+    pub fn prepare(&self, tok: &TextTokenizer, obs: &Observation, req: &ActorRequest) -> Result<Prepared> {
+        let device = self.device();
+        let layout = self.layout(tok, obs, req.targets.as_deref())?;
+        let b = if obs.raster_front.is_some() { 2 } else { 1 };
+        let l = layout.ids.len();
+        let d = self.config.vlm.text.hidden_size;
+        let vis = self.encode_front(obs)?;
+        let n_cam = layout.camera.len();
+        let cam = vis.embeds.reshape([b, n_cam, d]);
+        let bev = self.encode_bev(obs)?;
+        let bev_tokens = match (&bev, &self.bev_merger) {
+            (Some(map), Some(m)) => {
+                let t = project(m, map.clone(), self.config.bev.bev_h, self.config.bev.bev_w);
+                Some(t.expand([b, layout.bev.len(), d]))
+            }
+            _ => None,
+        };
+        let ids = vec![layout.ids.clone(); b];
+        let base = self.vlm.text.embed(&ids, &device);
+        let mut parts = Vec::new();
+        if let (Some(pos), Some(e)) = (layout.ego, &self.ego_embed) {
+            let f = tensor_from(obs.ego.features(), [1, 1, EGO_FEATURES], &device);
+            let v = e.fc2.forward(gelu_erf(e.fc1.forward(f))).expand([b, 1, d]);
+            parts.push((pos..pos + 1, v));
+        }
+        parts.push((layout.camera.clone(), cam.clone()));
+        if let Some(t) = bev_tokens {
+            parts.push((layout.bev.clone(), t));
+        }
+        let h = splice(base, parts);
+        // DeepStack memory V_ℓ = [Z_cam_ℓ ; Z_bev_ℓ] placed at the camera and BEV rows, zeros elsewhere.
+        let mut placed = Vec::new();
+        if !req.no_deepstack {
+            for (k, zc) in vis.deepstack.into_iter().enumerate() {
+                let mut parts = vec![(layout.camera.clone(), zc.reshape([b, n_cam, d]))];
+                if let (Some(map), Some(m)) = (&bev, self.bev_deepstack.get(k)) {
+                    let zb = project(m, map.clone(), self.config.bev.bev_h, self.config.bev.bev_w);
+                    parts.push((layout.bev.clone(), zb.expand([b, layout.bev.len(), d])));
+                }
+                placed.push(splice(Tensor::zeros([b, l, d], &device), parts));
+            }
+        }
+        let types = vec![layout.types.clone(); b];
+        let grids: Vec<[usize; 3]> = (0..b).flat_map(|_| layout.grids.iter().copied()).collect();
+        let positions = rope_index(&types, None, &grids, self.config.vlm.vision.spatial_merge_size)?;
+        Ok(Prepared { layout, positions, h, placed, camera_embeddings: cam, bev })
+    }
+
+    /// Runs the decoder over prepared inputs; returns final-norm hidden states and the requested attention maps.
+    fn decode_prepared(
+        &self,
+        p: &Prepared,
+        attention_layers: &[usize],
+        query_rows: Range<usize>,
+        mut cache: Option<&mut KvCache>,
+    ) -> (Tensor<3>, Vec<(usize, Tensor<4>)>) {
+        let device = self.device();
+        let [b, l, _] = p.h.dims();
+        let hd = self.config.vlm.text.head_dim;
+        let (cos, sin) = mrope_tables(&self.config.vlm.text, &p.positions.ids);
+        let ctx = LayerContext {
+            cos: tensor_from(cos, [b, l, hd], &device).unsqueeze_dim(1),
+            sin: tensor_from(sin, [b, l, hd], &device).unsqueeze_dim(1),
+            mask: causal_mask(b, l, 0, None, &device),
+        };
+        if let Some(c) = cache.as_deref_mut() {
+            c.rope_deltas = p.positions.rope_deltas.clone();
+            c.key_padding = None;
+        }
+        let mut h = p.h.clone();
+        let mut maps = Vec::new();
+        for (i, layer) in self.vlm.text.layers.iter().enumerate() {
+            let want = attention_layers.contains(&i);
+            let slot = cache.as_deref_mut().map(|c| &mut c.layers[i]);
+            let (out, probs) = layer.forward_attn(i, h, &ctx, slot, None, want);
+            h = out;
+            if let Some(pr) = probs {
+                maps.push((i, pr.narrow(2, query_rows.start, query_rows.len())));
+            }
+            if let Some(ds) = p.placed.get(i) {
+                h = h + ds.clone();
+            }
+        }
+        if let Some(c) = cache {
+            c.len += l;
+        }
+        (self.vlm.text.norm.forward(h), maps)
+    }
+
+    /// One forward pass computing what `req` asks for.
+    pub fn forward(&self, tok: &TextTokenizer, obs: &Observation, req: &ActorRequest) -> Result<ActorOutput> {
+        let p = self.prepare(tok, obs, req)?;
+        let l = p.layout.ids.len();
+        // The positions that predict the tail (each token is predicted by the one before it).
+        let rows = if p.layout.tail.is_empty() { l - 1..l } else { p.layout.tail.start - 1..p.layout.tail.end - 1 };
+        if let Some(&bad) = req.attention_layers.iter().find(|&&i| i >= self.config.vlm.text.num_hidden_layers) {
+            return Err(ModelError::Input(format!("no decoder layer {bad}")));
+        }
+        let (hidden, maps) = self.decode_prepared(&p, &req.attention_layers, rows.clone(), None);
+        let action_logits =
+            req.action_logits.then(|| self.vlm.text.head(hidden.clone().narrow(1, rows.start, rows.len())));
+        let attention = maps
+            .into_iter()
+            .map(|(layer, probs)| AttentionMap { layer, probs, camera: p.layout.camera.clone() })
+            .collect();
+        Ok(ActorOutput {
+            env_positions: p.layout.env_positions(),
+            hidden: req.hidden.then_some(hidden),
+            action_logits,
+            attention,
+            camera_embeddings: req.camera_embeddings.then_some(p.camera_embeddings),
+            bev: p.bev,
+            positions: p.positions,
+            layout: p.layout,
+        })
+    }
+}
+
+/// The shared prefix of generation: the prompt's KV cache and the logits of its last position.
+pub struct ActorPrefix {
+    /// KV cache of the prompt.
+    pub cache: KvCache,
+    /// `[B, V]` logits predicting the first action token.
+    pub logits: Tensor<2>,
+    /// The prompt layout.
+    pub layout: PromptLayout,
+}
+
+/// How action tokens are chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ActionDecoding {
+    /// The most likely allowed token.
+    Greedy,
+    /// Sampling at `temperature` from a ChaCha8 stream seeded with `seed`.
+    Sample {
+        /// Softmax temperature (> 0).
+        temperature: f32,
+        /// Seed.
+        seed: u64,
+    },
+}
+
+impl Actor {
+    /// Prefills the prompt of `obs` (no action tail) and keeps its cache.
+    pub fn prefill(&self, tok: &TextTokenizer, obs: &Observation) -> Result<ActorPrefix> {
+        let p = self.prepare(tok, obs, &ActorRequest::default())?;
+        Ok(self.prefill_prepared(&p))
+    }
+
+    /// The decoder part of [`Actor::prefill`] on inputs from [`Actor::prepare`] (made without targets).
+    pub fn prefill_prepared(&self, p: &Prepared) -> ActorPrefix {
+        let l = p.layout.ids.len();
+        let mut cache = KvCache::new(self.config.vlm.text.num_hidden_layers);
+        let (hidden, _) = self.decode_prepared(p, &[], l - 1..l, Some(&mut cache));
+        let logits = self.vlm.text.head(hidden.narrow(1, l - 1, 1));
+        let [b, _, v] = logits.dims();
+        ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone() }
+    }
+
+    /// Decodes one 2S-token action tail per row from a prefix (the prefix's cache is forked, so further
+    /// candidates reuse it). Tokens are restricted to the tail grammar: scale tokens at even steps, code tokens at
+    /// odd ones. Returns the ids per row.
+    pub fn decode_actions(&self, prefix: &ActorPrefix, decoding: ActionDecoding) -> Result<Vec<Vec<u32>>> {
+        let b = prefix.cache.batch();
+        let mut cache = prefix.cache.clone();
+        let mut logits = prefix.logits.clone();
+        let vocab = self.config.vocab;
+        let mut rng = match decoding {
+            ActionDecoding::Sample { seed, .. } => Some(ChaCha8Rng::seed_from_u64(seed)),
+            ActionDecoding::Greedy => None,
+        };
+        let mut out = vec![Vec::with_capacity(TOKENS_PER_TRAJECTORY); b];
+        for step in 0..TOKENS_PER_TRAJECTORY {
+            let allowed = if step % 2 == 0 { vocab.scale_ids() } else { vocab.code_ids() };
+            let host: Vec<f32> =
+                logits.clone().into_data().try_to_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+            let v = host.len() / b;
+            let mut next = Vec::with_capacity(b);
+            for (row, picked) in out.iter_mut().enumerate() {
+                let r = &host[row * v..(row + 1) * v];
+                let span = &r[allowed.start as usize..allowed.end as usize];
+                let k = match (&mut rng, decoding) {
+                    (Some(rng), ActionDecoding::Sample { temperature, .. }) => sample(span, temperature, rng),
+                    _ => crate::generate::argmax(span) as usize,
+                };
+                let id = allowed.start + k as u32;
+                picked.push(id);
+                next.push(id);
+            }
+            logits = self.vlm.decode(&next, &mut cache)?;
+        }
+        Ok(out)
+    }
+}
+
+fn sample(logits: &[f32], temperature: f32, rng: &mut ChaCha8Rng) -> usize {
+    let t = temperature.max(1e-6);
+    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let w: Vec<f64> = logits.iter().map(|&x| (((x - m) / t) as f64).exp()).collect();
+    let total: f64 = w.iter().sum();
+    let mut u = rng.random::<f64>() * total;
+    for (i, &x) in w.iter().enumerate() {
+        if u < x {
+            return i;
+        }
+        u -= x;
+    }
+    w.len() - 1
+}
+
+/// Appends rows for ids `[V, new)` to the embedding (and columns to the head): `N(0, s²)` with `s` the embedding's
+/// own standard deviation, seeded; a tied head gets the same new rows.
+pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) {
+    let device = vlm.device();
+    let embed = vlm.text.embed_tokens.val();
+    let [v, d] = embed.dims();
+    if new <= v {
+        return;
+    }
+    let host: Vec<f32> = embed.clone().into_data().try_to_vec::<f32>().unwrap_or_default();
+    let mean = host.iter().map(|&x| x as f64).sum::<f64>() / host.len().max(1) as f64;
+    let var = host.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / host.len().max(1) as f64;
+    let mut init = Init::new(seed, &device);
+    let rows = init.gaussian([new - v, d], var.sqrt() as f32);
+    let head_cols =
+        if vlm.text.tied { rows.clone().transpose() } else { init.gaussian([d, new - v], 1.0 / (d as f32).sqrt()) };
+    let embed = Tensor::cat(vec![embed, rows], 0);
+    let head = Tensor::cat(vec![vlm.text.lm_head.val(), head_cols], 1);
+    vlm.text.embed_tokens = Param::from_tensor(Tensor::from_data(embed.into_data(), &device));
+    vlm.text.lm_head = Param::from_tensor(Tensor::from_data(head.into_data(), &device));
+    vlm.config.text.vocab_size = new;
+}
+
+/// Mean cross-entropy of the action logits `[B, T, V]` against `targets[b][t]` (the 2S ids and the end id).
+pub fn action_cross_entropy(logits: Tensor<3>, targets: &[Vec<u32>]) -> Tensor<1> {
+    let device = logits.device();
+    let [b, t, _] = logits.dims();
+    let flat: Vec<i64> = targets.iter().flat_map(|r| r.iter().map(|&x| x as i64)).collect();
+    let idx = burn::tensor::Tensor::<3, burn::tensor::Int>::from_data(TensorData::new(flat, [b, t, 1]), &device);
+    let logp = activation::log_softmax(logits, 2);
+    let picked = logp.gather(2, idx);
+    picked.mean().neg().reshape([1])
+}

@@ -1,0 +1,93 @@
+//! The model verbs end to end: `inspect hf` on the Hugging Face reference (tiny Qwen3-VL) gives the reference's
+//! greedy tokens, bad requests are clear errors, and `bench model` / `bench actor` print their measurements.
+
+#![cfg(feature = "model")]
+
+mod common;
+
+use common::{drivestack, ok};
+use std::path::PathBuf;
+
+fn reference() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../drivestack-model/tests/reference/qwen3vl-tiny")
+}
+
+fn json_lines(s: &str) -> Vec<serde_json::Value> {
+    s.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"))).collect()
+}
+
+#[test]
+fn inspect_hf_reproduces_the_reference_greedy_tokens() {
+    let r = reference();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("out.safetensors");
+    let model = r.join("model");
+    let inputs = r.join("reference.safetensors");
+    let args = ["inspect", "hf", "--model", model.to_str().unwrap(), "--inputs", inputs.to_str().unwrap()];
+    let stdout = ok(&[&args[..], &["--out", out.to_str().unwrap()]].concat());
+    // The tokens Hugging Face's greedy `generate` wrote into the reference.
+    assert!(stdout.contains("greedy tokens [10, 10, 131, 131, 131, 131, 131, 131]"), "{stdout}");
+    assert!(std::fs::metadata(&out).expect("written").len() > 1000);
+
+    // --image without --prompt, and a prompt on a checkpoint without tokenizer.json: clear errors.
+    let img = r.join("image.png");
+    let bad = drivestack(&["inspect", "hf", "--model", model.to_str().unwrap(), "--image", img.to_str().unwrap()]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--image and --prompt"));
+    let no_tok = drivestack(&[
+        "inspect",
+        "hf",
+        "--model",
+        model.to_str().unwrap(),
+        "--image",
+        img.to_str().unwrap(),
+        "--prompt",
+        "Where is the road?",
+    ]);
+    assert!(!no_tok.status.success());
+    assert!(
+        String::from_utf8_lossy(&no_tok.stderr).contains("tokenizer.json"),
+        "{}",
+        String::from_utf8_lossy(&no_tok.stderr)
+    );
+    let missing = drivestack(&["inspect", "hf", "--model", "/nonexistent/model", "--inputs", "x", "--out", "y"]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/model"));
+}
+
+#[test]
+fn bench_model_and_actor_print_their_measurements() {
+    let model = reference().join("model");
+    let lines = json_lines(&ok(&[
+        "bench",
+        "model",
+        "--model",
+        model.to_str().unwrap(),
+        "--runs",
+        "1",
+        "--decode-tokens",
+        "2",
+        "--json",
+    ]));
+    let names: Vec<&str> = lines.iter().map(|l| l["bench"].as_str().unwrap()).collect();
+    assert_eq!(names, ["prefill_small_t1", "decode_small_t1", "prefill_small_t2", "decode_small_t2"]);
+    assert!(lines.iter().all(|l| l["value"].as_f64().is_some_and(|v| v > 0.0)));
+
+    let lines = json_lines(&ok(&["bench", "actor", "--preset", "tiny", "--runs", "1", "--json"]));
+    let names: Vec<&str> = lines.iter().map(|l| l["bench"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "actor_bev_encoder",
+            "actor_vision_encoder",
+            "actor_prefill",
+            "actor_action_token",
+            "actor_first_candidate",
+            "actor_further_candidate"
+        ]
+    );
+    assert!(lines.iter().all(|l| l["unit"] == "ms" && l["value"].as_f64().is_some_and(|v| v > 0.0)));
+    let bad = drivestack(&["bench", "actor", "--preset", "huge"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("huge"));
+}
