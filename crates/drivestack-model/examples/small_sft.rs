@@ -1,0 +1,452 @@
+//! Supervised fine-tuning of the `small` actor preset on the synthetic world, on the CPU, for a fixed wall-clock
+//! budget; then a held-out evaluation against constant velocity and the expert.
+//!
+//! 1. Generates a small synthetic world (`--logs`, default 8) and splits it by log: training on the train split,
+//!    evaluation on the held-out val + test logs.
+//! 2. Fits an action codebook on the training experts (`--scales` × `--codes`, default 16 × 64: a few hundred
+//!    training trajectories give ~1,500 moving segments, too few for the preset's 64 × 256, and fewer classes
+//!    are quicker to learn; 16 × 64 still reconstructs the held-out experts to ~0.1 m ADE). The actor's head is
+//!    sized to the codebook; everything else is the `small` preset (`--ego embedding` swaps the text ego state
+//!    for the preset's alternative, the learned ego token).
+//! 3. Renders every used scene once (front photo at the preset's front size, the 4 BEV cameras at the BEV image
+//!    size with their fitted calibrations) and keeps the observations in memory.
+//! 4. Trains with the action cross-entropy (teacher forcing, Adam) for `--minutes` (default 5) or `--steps`,
+//!    with a progress line every `--log-every` steps.
+//! 5. Greedy-decodes every held-out scene, decodes the tokens through the codebook and reports ADE / FDE to the
+//!    expert, EPDMS (drivestack-pdm's evaluation with the actor as a planner), next to constant velocity, the
+//!    unconditioned training prior (each position's most frequent id), the codebook oracle (the expert's own
+//!    tokens decoded) and the expert, plus the greedy token accuracy.
+//!
+//! Determinism: the world, the codebook, the renders, the initial weights and the sample order are functions
+//! of `--seed`; a run stopped by `--steps` is reproducible, a run stopped by `--minutes` trains for as many
+//! steps as the machine manages (the step count is printed; rerun with `--steps` to reproduce it).
+//!
+//! `cargo run --release -p drivestack-model --example small_sft -- --minutes 5`
+//!
+//! Findings (seed 7, 8 logs of 40 s: 408 training scenes, 68 held-out scenes; two shared CPU cores at load 3–4,
+//! ~1.05 s per step of 4 samples): after 5 minutes (287 steps, lr 1e-3) the actor is clearly conditioned (ADE
+//! 2.75 m against 6.57 m for the unconditioned training prior) but does **not** beat constant velocity on
+//! displacement (CV 1.48 m ADE / 3.58 m FDE against 2.75 / 5.19); its EPDMS is higher (0.751 against 0.692,
+//! fewer collisions, less progress). 10 minutes bring ADE to 2.12 m with EPDMS 0.642; lr 3e-3 diverges towards
+//! the prior; the learned ego token (`--ego embedding`) gives ADE 2.45 m, EPDMS 0.659 in 5 minutes. So the
+//! preset's "useful driving in minutes of CPU training" holds only for EPDMS at 5 minutes, not for ADE / FDE.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use drivestack_model::actor::presets::preset;
+use drivestack_model::actor::{
+    action_cross_entropy, ActionDecoding, Actor, ActorRequest, ChwImage, EgoEncoding, EgoState, Observation,
+};
+use drivestack_model::burn::module::Module;
+use drivestack_model::burn::optim::{AdamConfig, GradientsParams};
+use drivestack_model::cpu_device;
+use drivestack_pdm::cache::MetricCache;
+use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, ScenePlanner, SceneSet};
+use drivestack_pdm::score::V2Options;
+use drivestack_raster::{render_camera, CameraStyle};
+use drivestack_scene::trajectory::TRAJECTORY_POSES;
+use drivestack_scene::{Map, Scene, Trajectory};
+use drivestack_tokenizer::{fit, Codebook, FitConfig, Vocabulary, TOKENS_PER_TRAJECTORY};
+use drivestack_world::{generate_world, WorldConfig};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Command-line settings.
+#[derive(Debug, Clone)]
+struct Args {
+    minutes: f64,
+    steps: Option<usize>,
+    logs: usize,
+    log_duration_s: f64,
+    seed: u64,
+    batch: usize,
+    lr: f64,
+    log_every: usize,
+    scales: usize,
+    codes: usize,
+    train_stride: usize,
+    eval_stride: usize,
+    ego_embedding: bool,
+}
+
+impl Default for Args {
+    fn default() -> Self {
+        Args {
+            minutes: 5.0,
+            steps: None,
+            logs: 8,
+            log_duration_s: 40.0,
+            seed: 7,
+            batch: 4,
+            lr: 1e-3,
+            log_every: 10,
+            scales: 16,
+            codes: 64,
+            train_stride: 1,
+            eval_stride: 2,
+            ego_embedding: false,
+        }
+    }
+}
+
+const USAGE: &str = "small_sft [--minutes M] [--steps N] [--logs N] [--log-duration S] [--seed S] [--batch B] \
+[--lr LR] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args::default();
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        if flag == "--help" || flag == "-h" {
+            return Err(USAGE.to_string());
+        }
+        let value = it.next().ok_or_else(|| format!("{flag} needs a value\n{USAGE}"))?;
+        let bad = |e: &dyn std::fmt::Display| format!("{flag} {value}: {e}");
+        match flag.as_str() {
+            "--minutes" => a.minutes = value.parse().map_err(|e| bad(&e))?,
+            "--steps" => a.steps = Some(value.parse().map_err(|e| bad(&e))?),
+            "--logs" => a.logs = value.parse().map_err(|e| bad(&e))?,
+            "--log-duration" => a.log_duration_s = value.parse().map_err(|e| bad(&e))?,
+            "--seed" => a.seed = value.parse().map_err(|e| bad(&e))?,
+            "--batch" => a.batch = value.parse().map_err(|e| bad(&e))?,
+            "--lr" => a.lr = value.parse().map_err(|e| bad(&e))?,
+            "--log-every" => a.log_every = value.parse().map_err(|e| bad(&e))?,
+            "--scales" => a.scales = value.parse().map_err(|e| bad(&e))?,
+            "--codes" => a.codes = value.parse().map_err(|e| bad(&e))?,
+            "--train-stride" => a.train_stride = value.parse().map_err(|e| bad(&e))?,
+            "--eval-stride" => a.eval_stride = value.parse().map_err(|e| bad(&e))?,
+            "--ego" => {
+                a.ego_embedding = match value.as_str() {
+                    "text" => false,
+                    "embedding" => true,
+                    _ => return Err(format!("--ego is `text` or `embedding`\n{USAGE}")),
+                }
+            }
+            _ => return Err(format!("unknown flag {flag}\n{USAGE}")),
+        }
+    }
+    if a.logs < 3 || a.batch == 0 || a.log_every == 0 || a.train_stride == 0 || a.eval_stride == 0 {
+        return Err(format!("needs --logs >= 3 and positive --batch, --log-every and strides\n{USAGE}"));
+    }
+    if !(a.minutes.is_finite() && a.minutes >= 0.0 && a.lr.is_finite() && a.lr > 0.0) {
+        return Err(format!("--minutes must be >= 0 and --lr > 0\n{USAGE}"));
+    }
+    Ok(a)
+}
+
+/// One training or evaluation sample: the rendered observation and the expert's action ids.
+struct Sample {
+    token: String,
+    obs: Observation,
+    expert: Trajectory,
+    /// The 2S expert ids followed by the end id (the cross-entropy target).
+    target: Vec<u32>,
+}
+
+/// Renders the observation of `scene` for the actor configuration (photo style, fitted calibrations).
+fn observation(scene: &Scene, map: &Map, config: &drivestack_model::actor::ActorConfig) -> Result<Observation, String> {
+    let cam = |n| scene.camera(n).cloned().ok_or_else(|| format!("scene {} has no camera {n:?}", scene.token));
+    let (fw, fh) = config.front_size;
+    let front = cam(drivestack_scene::CameraName::F0)?;
+    let style = CameraStyle::photo();
+    let front_img = render_camera(scene, map, &front, &style, (fw, fh), 1);
+    let (bw, bh) = config.bev.image_size;
+    let bev_cams = config.bev_cameras.iter().map(|&n| cam(n)).collect::<Result<Vec<_>, _>>()?;
+    let bev_images =
+        bev_cams.iter().map(|c| ChwImage::from_rgb(&render_camera(scene, map, c, &style, (bw, bh), 1))).collect();
+    Ok(Observation {
+        command: scene.current_frame().ego.driving_command,
+        ego: EgoState::from_scene(scene),
+        front: ChwImage::from_rgb(&front_img),
+        raster_front: None,
+        bev_images,
+        bev_calibrations: bev_cams.iter().map(|c| c.fitted(bw, bh)).collect(),
+        previous_bev: None,
+    })
+}
+
+/// Builds the samples of `scenes` (every `stride`-th scene with a full 8-pose expert), rendering in parallel.
+fn samples(
+    scenes: &[&Scene],
+    stride: usize,
+    maps: &BTreeMap<String, Map>,
+    config: &drivestack_model::actor::ActorConfig,
+    codebook: &Codebook,
+    vocab: &Vocabulary,
+) -> Result<Vec<Sample>, String> {
+    let chosen: Vec<&Scene> = scenes
+        .iter()
+        .copied()
+        .filter(|s| s.future_trajectory().poses.len() == TRAJECTORY_POSES)
+        .step_by(stride)
+        .collect();
+    chosen
+        .par_iter()
+        .map(|s| {
+            let map = maps.get(&s.map_name).ok_or_else(|| format!("unknown map {}", s.map_name))?;
+            let expert = s.future_trajectory();
+            let tokens = codebook.encode(&expert).map_err(|e| format!("scene {}: {e}", s.token))?;
+            let mut target = vocab.to_ids(&tokens).to_vec();
+            target.push(vocab.end_id);
+            Ok(Sample { token: s.token.clone(), obs: observation(s, map, config)?, expert, target })
+        })
+        .collect()
+}
+
+/// A planner whose plans were computed beforehand (the actor is not `Sync`), by scene token.
+struct Precomputed {
+    name: String,
+    plans: BTreeMap<String, Vec<[f64; 3]>>,
+}
+
+impl ScenePlanner for Precomputed {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn plan(&self, scene: &Scene, _cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
+        self.plans.get(&scene.token).cloned().ok_or_else(|| format!("no plan for scene {}", scene.token))
+    }
+}
+
+fn to_plan(t: &Trajectory) -> Vec<[f64; 3]> {
+    t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect()
+}
+
+fn from_plan(p: &[[f64; 3]]) -> Trajectory {
+    Trajectory::new(
+        p.iter().map(|q| drivestack_scene::Pose2::new(q[0], q[1], q[2])).collect(),
+        drivestack_scene::trajectory::TRAJECTORY_INTERVAL_S,
+    )
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("small_sft: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), String> {
+    let args = parse_args()?;
+    let t0 = Instant::now();
+    let say = |msg: String| println!("[{:7.1}s] {msg}", t0.elapsed().as_secs_f64());
+
+    // 1. The world.
+    let cfg = WorldConfig { log_duration_s: args.log_duration_s, ..WorldConfig::default() };
+    let world = generate_world(&cfg, args.seed, args.logs, |_| {}).map_err(|e| e.to_string())?;
+    let maps: BTreeMap<String, Map> = world.maps.iter().map(|m| (m.name.clone(), Map::new(m.clone()))).collect();
+    let scenes_of = |names: &[String]| -> Vec<&Scene> {
+        world.logs.iter().filter(|l| names.contains(&l.log_name)).flat_map(|l| l.scenes.iter()).collect()
+    };
+    let train_scenes = scenes_of(&world.splits.train);
+    let held_out: Vec<String> = world.splits.val.iter().chain(&world.splits.test).cloned().collect();
+    let eval_scenes = scenes_of(&held_out);
+    say(format!(
+        "world: {} logs ({} train, {} held out), {} train scenes, {} held-out scenes",
+        world.logs.len(),
+        world.splits.train.len(),
+        held_out.len(),
+        train_scenes.len(),
+        eval_scenes.len()
+    ));
+
+    // 2. The codebook.
+    let experts: Vec<Trajectory> =
+        train_scenes.iter().map(|s| s.future_trajectory()).filter(|t| t.poses.len() == TRAJECTORY_POSES).collect();
+    let fit_cfg = FitConfig { scales: args.scales, codes: args.codes, seed: args.seed, ..FitConfig::default() };
+    let (codebook, report) = fit(&experts, &fit_cfg).map_err(|e| e.to_string())?;
+    say(format!(
+        "codebook: {} scales x {} codes from {} trajectories ({} moving segments)",
+        codebook.num_scales(),
+        codebook.num_codes(),
+        report.trajectories,
+        report.moving_segments
+    ));
+
+    // The `small` preset with its head sized to the codebook.
+    let p = preset("small").map_err(|e| e.to_string())?;
+    let tok = p.tokenizer.as_ref().ok_or("the small preset has a tokenizer")?;
+    let mut config = p.config.clone();
+    config.vocab.scales = codebook.num_scales() as u32;
+    config.vocab.codes = codebook.num_codes() as u32;
+    config.vlm.text.vocab_size = config.vocab.len() as usize;
+    if args.ego_embedding {
+        config.ego = EgoEncoding::Embedding;
+    }
+    say(format!("actor: the small preset, ego state as {:?}", config.ego));
+    let vocab = config.vocab;
+
+    // 3. Observations, rendered once.
+    let train = samples(&train_scenes, args.train_stride, &maps, &config, &codebook, &vocab)?;
+    let eval = samples(&eval_scenes, args.eval_stride, &maps, &config, &codebook, &vocab)?;
+    say(format!("rendered {} training and {} held-out observations", train.len(), eval.len()));
+    if train.is_empty() || eval.is_empty() {
+        return Err("no usable scenes".into());
+    }
+
+    // 4. Training.
+    let device = cpu_device().autodiff();
+    let mut actor = Actor::new(config.clone(), p.special, args.seed, &device).map_err(|e| e.to_string())?;
+    let mut optim = AdamConfig::new().init();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x5346_5400);
+    let mut order: Vec<usize> = Vec::new();
+    let budget = args.minutes * 60.0;
+    let train_start = Instant::now();
+    let (mut step, mut epoch) = (0usize, 0usize);
+    let (mut loss_sum, mut hit, mut seen) = (0.0f64, 0usize, 0usize);
+    loop {
+        let elapsed = train_start.elapsed().as_secs_f64();
+        let done = match args.steps {
+            Some(n) => step >= n,
+            None => elapsed >= budget,
+        };
+        if done {
+            break;
+        }
+        let mut losses = Vec::with_capacity(args.batch);
+        for _ in 0..args.batch {
+            if order.is_empty() {
+                order = (0..train.len()).collect();
+                order.shuffle(&mut rng);
+                epoch += 1;
+            }
+            let s = &train[order.pop().ok_or("empty order")?];
+            let req = ActorRequest {
+                targets: Some(s.target[..TOKENS_PER_TRAJECTORY].to_vec()),
+                action_logits: true,
+                ..Default::default()
+            };
+            let out = actor.forward(tok, &s.obs, &req).map_err(|e| e.to_string())?;
+            let logits = out.action_logits.ok_or("no logits")?;
+            let pred = logits
+                .clone()
+                .argmax(2)
+                .into_data()
+                .convert::<i64>()
+                .try_to_vec::<i64>()
+                .map_err(|e| format!("{e:?}"))?;
+            hit += pred.iter().zip(&s.target).filter(|(a, b)| **a == **b as i64).count();
+            seen += s.target.len();
+            losses.push(action_cross_entropy(logits, std::slice::from_ref(&s.target)));
+        }
+        let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).mean();
+        loss_sum += loss.clone().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &actor);
+        actor = optim.step(args.lr, actor, grads);
+        step += 1;
+        if step % args.log_every == 0 {
+            say(format!(
+                "step {step:5} epoch {epoch:3}  cross-entropy {:.4}  teacher-forced token accuracy {:.3}  ({:.2} s/step)",
+                loss_sum / args.log_every as f64,
+                hit as f64 / seen.max(1) as f64,
+                train_start.elapsed().as_secs_f64() / step as f64
+            ));
+            loss_sum = 0.0;
+            hit = 0;
+            seen = 0;
+        }
+    }
+    let trained_s = train_start.elapsed().as_secs_f64();
+    say(format!(
+        "trained {step} steps x batch {} = {} samples ({:.2} epochs) in {trained_s:.0} s",
+        args.batch,
+        step * args.batch,
+        (step * args.batch) as f64 / train.len() as f64
+    ));
+
+    // 5. Held-out evaluation.
+    let inference = actor.valid();
+    let mut plans = BTreeMap::new();
+    let mut oracle = BTreeMap::new();
+    let (mut tok_hit, mut first_scale_hit) = (0usize, 0usize);
+    for s in &eval {
+        let prefix = inference.prefill(tok, &s.obs).map_err(|e| e.to_string())?;
+        let ids = inference.decode_actions(&prefix, ActionDecoding::Greedy).map_err(|e| e.to_string())?;
+        let ids = ids.into_iter().next().ok_or("no decoded row")?;
+        tok_hit += ids.iter().zip(&s.target).filter(|(a, b)| a == b).count();
+        first_scale_hit += usize::from(ids.first() == s.target.first());
+        let tokens = vocab.from_ids(&ids).map_err(|e| e.to_string())?;
+        let traj = codebook.decode(&tokens).map_err(|e| e.to_string())?;
+        plans.insert(s.token.clone(), to_plan(&traj));
+        let expert_tokens = vocab.from_ids(&s.target[..TOKENS_PER_TRAJECTORY]).map_err(|e| e.to_string())?;
+        oracle.insert(s.token.clone(), to_plan(&codebook.decode(&expert_tokens).map_err(|e| e.to_string())?));
+    }
+    let n = eval.len();
+    say(format!(
+        "greedy token accuracy on {n} held-out scenes: {:.3} (first scale token {:.3})",
+        tok_hit as f64 / (n * TOKENS_PER_TRAJECTORY) as f64,
+        first_scale_hit as f64 / n as f64
+    ));
+    let actor_planner = Precomputed { name: "small actor (SFT)".into(), plans };
+    let oracle_planner = Precomputed { name: "codebook oracle".into(), plans: oracle };
+    // The unconditioned prior: every position's most frequent training id, one plan for every scene. An actor
+    // that only learned the marginal distribution scores like this.
+    let mode: Vec<u32> = (0..TOKENS_PER_TRAJECTORY)
+        .map(|j| {
+            let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
+            for s in &train {
+                *counts.entry(s.target[j]).or_default() += 1;
+            }
+            counts.into_iter().max_by_key(|&(id, c)| (c, std::cmp::Reverse(id))).map_or(0, |(id, _)| id)
+        })
+        .collect();
+    let prior_hit: usize = eval.iter().map(|s| mode.iter().zip(&s.target).filter(|(a, b)| a == b).count()).sum();
+    let prior_first = eval.iter().filter(|s| s.target.first() == mode.first()).count();
+    say(format!(
+        "train-prior token accuracy on the same scenes: {:.3} (first scale token {:.3})",
+        prior_hit as f64 / (n * TOKENS_PER_TRAJECTORY) as f64,
+        prior_first as f64 / n as f64
+    ));
+    let prior =
+        to_plan(&codebook.decode(&vocab.from_ids(&mode).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?);
+    let prior_planner = Precomputed {
+        name: "train prior (mode)".into(),
+        plans: eval.iter().map(|s| (s.token.clone(), prior.clone())).collect(),
+    };
+    let by_token: BTreeMap<&str, &Sample> = eval.iter().map(|s| (s.token.as_str(), s)).collect();
+    let set = SceneSet {
+        scenes: eval_scenes.iter().filter(|s| by_token.contains_key(s.token.as_str())).map(|s| (*s).clone()).collect(),
+        maps,
+    };
+    let planners: [&dyn ScenePlanner; 5] =
+        [&BaselinePlanner::ConstantVelocity, &prior_planner, &actor_planner, &oracle_planner, &BaselinePlanner::Expert];
+    let results = evaluate(&set, &planners, V2Options::default(), &|| {});
+    println!();
+    println!("held-out scenes: {n} (every {} of the val + test logs)", args.eval_stride);
+    println!(
+        "{:<20} {:>8} {:>8} {:>8} {:>6} {:>6} {:>6} {:>6}",
+        "planner", "ADE m", "FDE m", "EPDMS", "NC", "DAC", "EP", "TTC"
+    );
+    for r in &results {
+        let (mut ade, mut fde, mut k) = (0.0, 0.0, 0usize);
+        for row in &r.rows {
+            if let Some(s) = by_token.get(row.token.as_str()) {
+                if row.trajectory.len() == TRAJECTORY_POSES {
+                    let (a, f) = from_plan(&row.trajectory).displacement_errors(&s.expert);
+                    ade += a;
+                    fde += f;
+                    k += 1;
+                }
+            }
+        }
+        let sm = r.summary();
+        let m = &sm.means;
+        println!(
+            "{:<20} {:>8.3} {:>8.3} {:>8.4} {:>6.3} {:>6.3} {:>6.3} {:>6.3}   ({} of {} scored)",
+            r.planner,
+            ade / k.max(1) as f64,
+            fde / k.max(1) as f64,
+            m.score,
+            m.nc,
+            m.dac,
+            m.ep,
+            m.ttc,
+            sm.scored,
+            sm.scenes
+        );
+    }
+    say("done".into());
+    Ok(())
+}
