@@ -170,28 +170,12 @@ pub fn evaluate(
                     Ok(c) => planner.plan(s, c).map_err(|e| format!("planner {}: {e}", planner.name())),
                 })
                 .collect();
-            let with_plan = |i: usize| -> Result<MetricCache, String> {
-                let c = caches[i].as_ref().map_err(Clone::clone)?;
-                let t = plans[i].as_ref().map_err(Clone::clone)?;
-                Ok(MetricCache { trajectory: t.clone(), prev: None, ..c.clone() })
-            };
             let rows = (0..scenes.len())
                 .into_par_iter()
                 .map(|i| {
                     let token = scenes[i].token.clone();
                     let trajectory = plans[i].as_ref().cloned().unwrap_or_default();
-                    let scored = with_plan(i).and_then(|mut c| {
-                        if let Some(p) = prev_of[i].and_then(|p| with_plan(p).ok()) {
-                            c.prev = Some(Box::new(p));
-                        }
-                        let prepared = PreparedCache::new(&c).map_err(|e| e.to_string())?;
-                        let v1 = if c.has_v1_horizon() {
-                            Some(prepared.score_v1(&c.trajectory).map_err(|e| e.to_string())?.pdms)
-                        } else {
-                            None
-                        };
-                        Ok((prepared.score_v2(&c.trajectory, opts).map_err(|e| e.to_string())?, v1))
-                    });
+                    let scored = score_scene(&caches, &plans, i, prev_of[i], opts);
                     progress();
                     match scored {
                         Ok((r, v1)) => SceneScore { token, trajectory, v2: Some(r), pdms_v1: v1, error: None },
@@ -202,6 +186,31 @@ pub fn evaluate(
             PlannerScores { planner: planner.name(), rows }
         })
         .collect()
+}
+
+/// Scene `i`'s EPDMS (and PDMS v1 where the horizon allows) for its plan, with the previous frame's plan as EC's
+/// `prev` when that frame is scored too.
+fn score_scene(
+    caches: &[Result<MetricCache, String>],
+    plans: &[Result<Vec<[f64; 3]>, String>],
+    i: usize,
+    prev: Option<usize>,
+    opts: V2Options,
+) -> Result<(V2Result, Option<f64>), String> {
+    let cache = caches[i].as_ref().map_err(Clone::clone)?;
+    let plan = plans[i].as_ref().map_err(Clone::clone)?;
+    // EC reads the previous frame's plan; `MetricCache::validate` wants the whole previous cache beside it.
+    let prev = prev.and_then(|p| {
+        let (c, t) = (caches[p].as_ref().ok()?, plans[p].as_ref().ok()?);
+        Some(MetricCache { trajectory: t.clone(), prev: None, ..c.clone() })
+    });
+    let prepared = match prev {
+        None => PreparedCache::new(cache),
+        Some(p) => PreparedCache::new(&MetricCache { prev: Some(Box::new(p)), ..cache.clone() }),
+    }
+    .map_err(|e| e.to_string())?;
+    let v1 = if cache.has_v1_horizon() { Some(prepared.score_v1(plan).map_err(|e| e.to_string())?.pdms) } else { None };
+    Ok((prepared.score_v2(plan, opts).map_err(|e| e.to_string())?, v1))
 }
 
 /// The mean of every column over the scored scenes (navsim's summary row).
