@@ -67,15 +67,8 @@ impl BoxShape {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::lcg;
     use drivestack_scene::geom::Pose2;
-
-    fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
 
     #[test]
     fn equals_the_geometry_crate_bit_for_bit() {

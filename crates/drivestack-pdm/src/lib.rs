@@ -44,6 +44,8 @@ pub mod score;
 pub mod simulator;
 pub mod spd;
 pub mod state;
+#[cfg(test)]
+mod test_rng;
 pub mod two_stage;
 
 pub use cache::MetricCache;

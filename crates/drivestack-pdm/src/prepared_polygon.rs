@@ -160,14 +160,7 @@ impl PreparedPolygon {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::test_rng::lcg;
 
     /// A star-shaped ring (concave) with `n` vertices around `c`.
     fn star(c: Point2, n: usize, r0: f64, r1: f64, rot: f64) -> Vec<Point2> {
