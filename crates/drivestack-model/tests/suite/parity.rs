@@ -1,9 +1,7 @@
 //! Parity with the Hugging Face reference (`qwen3vl-tiny`): every stored intermediate, the logits, the
 //! text-only case and the positions.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use drivestack_model::{cpu_device, ModelInputs, Qwen3Vl, Trace};
 
 fn load() -> Qwen3Vl {

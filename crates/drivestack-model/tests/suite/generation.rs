@@ -1,9 +1,7 @@
 //! KV-cache generation: the reference's greedy tokens and per-step logits, shared-prefix continuations equal to
 //! full recomputation, the logits-processor hook.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use drivestack_model::generate::{
     continue_prefix, generate, generate_recompute, prefill, GenerateConfig, Sampler, Sampling,
 };

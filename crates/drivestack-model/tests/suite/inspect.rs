@@ -1,8 +1,6 @@
 //! `inspect hf` on the reference inputs writes the reference's numbers; the bench runs.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use drivestack_model::inspect::{bench, bench_inputs, inspect_hf};
 use drivestack_model::weights::{read_i64, read_safetensors};
 use drivestack_model::{cpu_device, Qwen3Vl, Qwen3VlConfig};

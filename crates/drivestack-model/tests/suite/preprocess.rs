@@ -1,8 +1,6 @@
 //! Image preprocessing against the torchvision reference.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use drivestack_model::preprocess::{patchify, preprocess, resize_bicubic_aa, ImageProcessorConfig, RgbImage};
 
 #[test]

@@ -2,11 +2,9 @@
 //! shapes the reference does not cover (other head counts and taps, an untied head, several images, text after
 //! the images).
 
-mod common;
-
 use std::collections::BTreeMap;
 
-use common::*;
+use crate::common::*;
 use drivestack_model::checkpoint::{random_weights, save_dir, save_tensors, write_random_checkpoint};
 use drivestack_model::generate::{generate, generate_recompute, GenerateConfig, Sampler, Sampling};
 use drivestack_model::weights::{read_safetensors, round_bf16};
