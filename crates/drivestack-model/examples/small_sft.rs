@@ -6,14 +6,16 @@
 //! 2. Fits an action codebook on the training experts (`--scales` × `--codes`, default 16 × 64: a few hundred
 //!    training trajectories give ~1,500 moving segments, too few for the preset's 64 × 256, and fewer classes
 //!    are quicker to learn; 16 × 64 still reconstructs the held-out experts to ~0.1 m ADE). The actor's head is
-//!    sized to the codebook; everything else is the `small` preset (`--ego embedding` swaps the text ego state
-//!    for the preset's alternative, the learned ego token).
+//!    sized to the codebook; everything else is the `small` preset (`--ego text` swaps the preset's learned ego
+//!    token for the ego state written as text).
 //! 3. Renders every used scene once (front photo at the preset's front size, the 4 BEV cameras at the BEV image
 //!    size with their fitted calibrations) and keeps the observations in memory.
-//! 4. Trains with the action cross-entropy (teacher forcing, Adam) for `--minutes` (default 5) or `--steps`,
-//!    with a progress line every `--log-every` steps.
+//! 4. Trains with the action cross-entropy (teacher forcing, Adam with per-tensor gradient-norm clipping
+//!    `--clip`, linear warm-up over `--warmup` steps then cosine decay to a tenth of `--lr`) for `--minutes`
+//!    (default 5) or `--steps`, with a progress line every `--log-every` steps.
 //! 5. Greedy-decodes every held-out scene, decodes the tokens through the codebook and reports ADE / FDE to the
-//!    expert, EPDMS (drivestack-pdm's evaluation with the actor as a planner), next to constant velocity, the
+//!    expert, EPDMS (drivestack-pdm's evaluation with the actor as a planner), next to constant velocity, an
+//!    ego-state nearest-neighbour planner (what the ego state alone tells), the
 //!    unconditioned training prior (each position's most frequent id), the codebook oracle (the expert's own
 //!    tokens decoded) and the expert, plus the greedy token accuracy.
 //!
@@ -23,13 +25,24 @@
 //!
 //! `cargo run --release -p drivestack-model --example small_sft -- --minutes 5`
 //!
-//! Findings (seed 7, 8 logs of 40 s: 408 training scenes, 68 held-out scenes; two shared CPU cores at load 3–4,
-//! ~1.05 s per step of 4 samples): after 5 minutes (287 steps, lr 1e-3) the actor is clearly conditioned (ADE
-//! 2.75 m against 6.57 m for the unconditioned training prior) but does **not** beat constant velocity on
-//! displacement (CV 1.48 m ADE / 3.58 m FDE against 2.75 / 5.19); its EPDMS is higher (0.751 against 0.692,
-//! fewer collisions, less progress). 10 minutes bring ADE to 2.12 m with EPDMS 0.642; lr 3e-3 diverges towards
-//! the prior; the learned ego token (`--ego embedding`) gives ADE 2.45 m, EPDMS 0.659 in 5 minutes. So the
-//! preset's "useful driving in minutes of CPU training" holds only for EPDMS at 5 minutes, not for ADE / FDE.
+//! Findings (seed 7, 8 logs of 40 s: 408 training scenes from 6 logs, held-out scenes from the 2 others; two
+//! shared CPU cores; rows are ADE m / FDE m / EPDMS on the held-out scenes):
+//!
+//! | run | steps | actor | constant velocity | ego-state 5-NN |
+//! |---|---|---|---|---|
+//! | ego embedding, `--steps 330` (≈ 5 min), 68 scenes | 330 | 1.66 / 3.03 / 0.726 | 1.48 / 3.58 / 0.692 | 1.46 / 2.85 / 0.783 |
+//! | same, ego token moved to the end of the prompt (tried, not kept) | 330 | 2.22 / 4.42 / 0.699 | same | same |
+//! | ego embedding, `--lr 2e-3`, 5 min | ≈ 375 | 2.05 / 3.50 / 0.643 | same | same |
+//! | ego embedding, `--minutes 10 --eval-stride 1`, 136 scenes | 739 | 1.51 / 3.03 / 0.637 | 1.46 / 3.55 / 0.695 | 1.36 / 2.69 / 0.789 |
+//! | text ego (no warm-up, previous session), 68 scenes | 287 | 2.75 / 5.19 / 0.751 | 1.48 / 3.58 / 0.692 | — |
+//!
+//! So: the embedded ego token learns much sooner than the text form (hence the preset's default), warm-up +
+//! cosine decay + clipping keep lr 1e-3 stable; after 5–10 CPU minutes the actor beats constant velocity on FDE,
+//! is level with it on ADE, and its EPDMS is within a few points either way (single runs: two runs of the same
+//! setting differ by more than that). It does not yet reach the ego-state nearest-neighbour row, which shows
+//! that the ego state alone is enough for ADE 1.36 / EPDMS 0.79: the actor underfits, it is not short of
+//! information. At 0.8 s per step of 4 samples, a quarter of the step is burn's direct convolution path for
+//! the backbone's narrow (≤ 16-channel) layers.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -38,6 +51,7 @@ use drivestack_model::actor::presets::preset;
 use drivestack_model::actor::{
     action_cross_entropy, ActionDecoding, Actor, ActorRequest, ChwImage, EgoEncoding, EgoState, Observation,
 };
+use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::Module;
 use drivestack_model::burn::optim::{AdamConfig, GradientsParams};
 use drivestack_model::cpu_device;
@@ -64,12 +78,15 @@ struct Args {
     seed: u64,
     batch: usize,
     lr: f64,
+    warmup: usize,
+    clip: f32,
     log_every: usize,
     scales: usize,
     codes: usize,
     train_stride: usize,
     eval_stride: usize,
-    ego_embedding: bool,
+    /// `None`: the preset's encoding.
+    ego: Option<EgoEncoding>,
 }
 
 impl Default for Args {
@@ -82,18 +99,20 @@ impl Default for Args {
             seed: 7,
             batch: 4,
             lr: 1e-3,
+            warmup: 20,
+            clip: 1.0,
             log_every: 10,
             scales: 16,
             codes: 64,
             train_stride: 1,
             eval_stride: 2,
-            ego_embedding: false,
+            ego: None,
         }
     }
 }
 
 const USAGE: &str = "small_sft [--minutes M] [--steps N] [--logs N] [--log-duration S] [--seed S] [--batch B] \
-[--lr LR] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
+[--lr LR] [--warmup N] [--clip C] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args::default();
@@ -112,15 +131,17 @@ fn parse_args() -> Result<Args, String> {
             "--seed" => a.seed = value.parse().map_err(|e| bad(&e))?,
             "--batch" => a.batch = value.parse().map_err(|e| bad(&e))?,
             "--lr" => a.lr = value.parse().map_err(|e| bad(&e))?,
+            "--warmup" => a.warmup = value.parse().map_err(|e| bad(&e))?,
+            "--clip" => a.clip = value.parse().map_err(|e| bad(&e))?,
             "--log-every" => a.log_every = value.parse().map_err(|e| bad(&e))?,
             "--scales" => a.scales = value.parse().map_err(|e| bad(&e))?,
             "--codes" => a.codes = value.parse().map_err(|e| bad(&e))?,
             "--train-stride" => a.train_stride = value.parse().map_err(|e| bad(&e))?,
             "--eval-stride" => a.eval_stride = value.parse().map_err(|e| bad(&e))?,
             "--ego" => {
-                a.ego_embedding = match value.as_str() {
-                    "text" => false,
-                    "embedding" => true,
+                a.ego = match value.as_str() {
+                    "text" => Some(EgoEncoding::Text),
+                    "embedding" => Some(EgoEncoding::Embedding),
                     _ => return Err(format!("--ego is `text` or `embedding`\n{USAGE}")),
                 }
             }
@@ -130,8 +151,8 @@ fn parse_args() -> Result<Args, String> {
     if a.logs < 3 || a.batch == 0 || a.log_every == 0 || a.train_stride == 0 || a.eval_stride == 0 {
         return Err(format!("needs --logs >= 3 and positive --batch, --log-every and strides\n{USAGE}"));
     }
-    if !(a.minutes.is_finite() && a.minutes >= 0.0 && a.lr.is_finite() && a.lr > 0.0) {
-        return Err(format!("--minutes must be >= 0 and --lr > 0\n{USAGE}"));
+    if !(a.minutes.is_finite() && a.minutes >= 0.0 && a.lr.is_finite() && a.lr > 0.0 && a.clip > 0.0) {
+        return Err(format!("--minutes must be >= 0, --lr and --clip > 0\n{USAGE}"));
     }
     Ok(a)
 }
@@ -210,6 +231,29 @@ impl ScenePlanner for Precomputed {
     }
 }
 
+/// The pose-wise mean of the expert plans of the `k` training samples nearest to `obs` in ego features, among
+/// those with the same driving command (all samples when none has it).
+fn ego_knn(train: &[Sample], obs: &Observation, k: usize) -> Vec<[f64; 3]> {
+    let f = obs.ego.features();
+    let same: Vec<&Sample> = train.iter().filter(|s| s.obs.command == obs.command).collect();
+    let pool: Vec<&Sample> = if same.is_empty() { train.iter().collect() } else { same };
+    let mut by_distance: Vec<(f32, &Sample)> = pool
+        .into_iter()
+        .map(|s| (s.obs.ego.features().iter().zip(&f).map(|(a, b)| (a - b) * (a - b)).sum::<f32>(), s))
+        .collect();
+    by_distance.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let near = &by_distance[..k.min(by_distance.len())];
+    let mut plan = vec![[0.0f64; 3]; TRAJECTORY_POSES];
+    for (_, s) in near {
+        for (acc, p) in plan.iter_mut().zip(&s.expert.poses) {
+            acc[0] += p.x / near.len() as f64;
+            acc[1] += p.y / near.len() as f64;
+            acc[2] += p.heading / near.len() as f64;
+        }
+    }
+    plan
+}
+
 fn to_plan(t: &Trajectory) -> Vec<[f64; 3]> {
     t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect()
 }
@@ -219,6 +263,16 @@ fn from_plan(p: &[[f64; 3]]) -> Trajectory {
         p.iter().map(|q| drivestack_scene::Pose2::new(q[0], q[1], q[2])).collect(),
         drivestack_scene::trajectory::TRAJECTORY_INTERVAL_S,
     )
+}
+
+/// The learning rate of `step`: linear warm-up over `--warmup` steps, then a cosine decay to a tenth of `--lr`
+/// over the run (`progress` is the fraction of the step or time budget spent). Without warm-up, 3e-3 diverged
+/// towards the prior within the first hundred steps.
+fn learning_rate(args: &Args, step: usize, progress: f64) -> f64 {
+    let warm = ((step + 1) as f64 / args.warmup.max(1) as f64).min(1.0);
+    let floor = 0.1;
+    let cosine = floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress.clamp(0.0, 1.0)).cos());
+    args.lr * warm * cosine
 }
 
 fn main() {
@@ -272,8 +326,8 @@ fn run() -> Result<(), String> {
     config.vocab.scales = codebook.num_scales() as u32;
     config.vocab.codes = codebook.num_codes() as u32;
     config.vlm.text.vocab_size = config.vocab.len() as usize;
-    if args.ego_embedding {
-        config.ego = EgoEncoding::Embedding;
+    if let Some(ego) = args.ego {
+        config.ego = ego;
     }
     say(format!("actor: the small preset, ego state as {:?}", config.ego));
     let vocab = config.vocab;
@@ -289,7 +343,7 @@ fn run() -> Result<(), String> {
     // 4. Training.
     let device = cpu_device().autodiff();
     let mut actor = Actor::new(config.clone(), p.special, args.seed, &device).map_err(|e| e.to_string())?;
-    let mut optim = AdamConfig::new().init();
+    let mut optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(args.clip))).init();
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x5346_5400);
     let mut order: Vec<usize> = Vec::new();
     let budget = args.minutes * 60.0;
@@ -334,7 +388,11 @@ fn run() -> Result<(), String> {
         let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).mean();
         loss_sum += loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &actor);
-        actor = optim.step(args.lr, actor, grads);
+        let progress = match args.steps {
+            Some(n) => step as f64 / n.max(1) as f64,
+            None => train_start.elapsed().as_secs_f64() / budget.max(1e-9),
+        };
+        actor = optim.step(learning_rate(&args, step, progress), actor, grads);
         step += 1;
         if step % args.log_every == 0 {
             say(format!(
@@ -405,13 +463,26 @@ fn run() -> Result<(), String> {
         name: "train prior (mode)".into(),
         plans: eval.iter().map(|s| (s.token.clone(), prior.clone())).collect(),
     };
+    // What the ego state alone tells: the mean expert plan of the 5 training scenes nearest in ego features
+    // (speed, acceleration, history) with the same driving command. An actor that reads the ego state but
+    // nothing of the cameras should reach about this.
+    let knn_planner = Precomputed {
+        name: "ego-state 5-NN".into(),
+        plans: eval.iter().map(|s| (s.token.clone(), ego_knn(&train, &s.obs, 5))).collect(),
+    };
     let by_token: BTreeMap<&str, &Sample> = eval.iter().map(|s| (s.token.as_str(), s)).collect();
     let set = SceneSet {
         scenes: eval_scenes.iter().filter(|s| by_token.contains_key(s.token.as_str())).map(|s| (*s).clone()).collect(),
         maps,
     };
-    let planners: [&dyn ScenePlanner; 5] =
-        [&BaselinePlanner::ConstantVelocity, &prior_planner, &actor_planner, &oracle_planner, &BaselinePlanner::Expert];
+    let planners: [&dyn ScenePlanner; 6] = [
+        &BaselinePlanner::ConstantVelocity,
+        &prior_planner,
+        &knn_planner,
+        &actor_planner,
+        &oracle_planner,
+        &BaselinePlanner::Expert,
+    ];
     let results = evaluate(&set, &planners, V2Options::default(), &|| {});
     println!();
     println!("held-out scenes: {n} (every {} of the val + test logs)", args.eval_stride);

@@ -174,12 +174,14 @@ pub struct Prepared {
     bev: Option<Tensor<3>>,
 }
 
-/// Concatenates `base` rows with `parts` spliced in at their ranges (sorted, disjoint): `[B, L, D]`.
-fn splice(base: Tensor<3>, parts: Vec<(Range<usize>, Tensor<3>)>) -> Tensor<3> {
+/// Concatenates `base` rows with `parts` spliced in at their ranges (disjoint, in any order): `[B, L, D]`.
+fn splice(base: Tensor<3>, mut parts: Vec<(Range<usize>, Tensor<3>)>) -> Tensor<3> {
     let l = base.dims()[1];
+    parts.sort_by_key(|(r, _)| r.start);
     let mut pieces = Vec::new();
     let mut at = 0;
     for (r, t) in parts {
+        assert!(r.is_empty() || r.start >= at, "spliced row ranges overlap at {}", r.start);
         if r.is_empty() {
             continue;
         }
@@ -570,4 +572,26 @@ pub fn action_cross_entropy(logits: Tensor<3>, targets: &[Vec<u32>]) -> Tensor<1
     let logp = activation::log_softmax(logits, 2);
     let picked = logp.gather(2, idx);
     picked.mean().neg().reshape([1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::splice;
+    use crate::cpu_device;
+    use burn::tensor::{Tensor, TensorData};
+
+    fn rows(values: &[f32]) -> Tensor<3> {
+        Tensor::from_data(TensorData::new(values.to_vec(), [1, values.len(), 1]), &cpu_device())
+    }
+
+    #[test]
+    fn splice_places_parts_at_their_rows_in_any_order() {
+        let base = rows(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        let expect = vec![0.0, 10.0, 2.0, 30.0, 40.0, 5.0];
+        let forward = splice(base.clone(), vec![(1..2, rows(&[10.0])), (3..5, rows(&[30.0, 40.0]))]);
+        let backward = splice(base, vec![(3..5, rows(&[30.0, 40.0])), (1..2, rows(&[10.0]))]);
+        for t in [forward, backward] {
+            assert_eq!(t.into_data().try_to_vec::<f32>().expect("f32"), expect);
+        }
+    }
 }

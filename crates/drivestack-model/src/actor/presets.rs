@@ -3,7 +3,8 @@
 //! * `tiny` — tests: the `tiny` Qwen3-VL shape (D 64, 3 layers), an 8×8 BEV over ±32 m from 3 cameras, a
 //!   trained 160-id tokenizer, 8 scales × 32 codes (the preset's tokenizer has the action tokens added).
 //! * `small` — the CPU demo: D 256, 4 layers, a 2-block vision tower, a 16×16 BEV (4 m cells) from 4 cameras, a
-//!   trained 512-id tokenizer and the tokenizer crate's default 64 scales × 256 codes.
+//!   trained 512-id tokenizer, the tokenizer crate's default 64 scales × 256 codes, and the ego state as one
+//!   learned embedding token ([`EgoEncoding::Embedding`]; the other presets write it as text).
 //! * `paper` — Qwen3-VL-4B + ResNet-50/FPN BEVFormer (64×64 BEV over ±32 m, 8 NAVSIM cameras, 256-d, 8 heads,
 //!   4 anchors × 2 points), the Qwen tokenizer with the action tokens appended. Never allocated in tests: the
 //!   weights come from a Hugging Face checkpoint ([`Actor::from_pretrained`](super::Actor::from_pretrained)).
@@ -138,7 +139,12 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
                 cameras: 4,
             };
             let cams = vec![CameraName::L0, CameraName::F0, CameraName::R0, CameraName::B0];
-            from_scratch(vlm, bev, 512, 64, 256, (256, 128), cams)
+            let mut small = from_scratch(vlm, bev, 512, 64, 256, (256, 128), cams)?;
+            // A from-scratch decoder learns the ego state from one embedded token much sooner than from digit
+            // tokens (the trained tokenizer splits `5.3` into three): in 5 CPU minutes of SFT, held-out ADE
+            // 1.66 m against 2.5–2.75 m with the text form (`small_sft` example).
+            small.config.ego = EgoEncoding::Embedding;
+            Ok(small)
         }
         "paper" => {
             let mut vlm = Qwen3VlConfig::preset("qwen3-vl-4b").ok_or_else(unknown)?;

@@ -3,7 +3,7 @@
 
 use drivestack_model::actor::bench::{run, synthetic_observation};
 use drivestack_model::actor::presets::{preset, PRESETS};
-use drivestack_model::actor::{ActionDecoding, Actor, ActorRequest};
+use drivestack_model::actor::{ActionDecoding, Actor, ActorRequest, EgoEncoding};
 use drivestack_model::checkpoint::write_random_checkpoint;
 use drivestack_model::config::Qwen3VlConfig;
 use drivestack_model::{cpu_device, StoreDtype, WeightMap};
@@ -63,6 +63,12 @@ fn every_preset_validates_and_the_small_actor_runs() {
     assert_eq!(out.layout.bev.len(), 64);
     assert_eq!(out.hidden.expect("hidden").dims(), [1, out.layout.ids.len(), 256]);
     assert_eq!(out.bev.expect("bev").dims(), [1, 256, 64]);
+    // The small preset reads the ego state from one embedded token, the others from text.
+    assert_eq!(p.config.ego, EgoEncoding::Embedding);
+    let ego = out.layout.ego.expect("the small prompt has an ego token");
+    assert_eq!(out.layout.ids[ego], p.special.ego);
+    assert_eq!(preset("tiny").expect("tiny").config.ego, EgoEncoding::Text);
+    assert_eq!(preset("paper").expect("paper").config.ego, EgoEncoding::Text);
 }
 
 #[test]
