@@ -203,7 +203,7 @@ pub enum BenchCommand {
     /// Scorer speed: `score_batch_256` (proposals/s) and `score_single_human_filter` (ms).
     Score(BenchScoreArgs),
     /// Qwen3-VL speed on CPU at 1 and 2 threads: `prefill_small_t{1,2}` (ms) and `decode_small_t{1,2}`
-    /// (tokens/s) for the `small` preset.
+    /// (tokens/s) for the `small` preset, or for the checkpoint of `--model` (named in the `model` field).
     #[cfg(feature = "model")]
     Model(crate::commands::inspect::BenchModelArgs),
     /// DriveStack-VLA actor latency per sample, broken down as the paper's Fig. S1: `actor_bev_encoder`,

@@ -72,6 +72,8 @@ fn bench_model_and_actor_print_their_measurements() {
     let names: Vec<&str> = lines.iter().map(|l| l["bench"].as_str().unwrap()).collect();
     assert_eq!(names, ["prefill_small_t1", "decode_small_t1", "prefill_small_t2", "decode_small_t2"]);
     assert!(lines.iter().all(|l| l["value"].as_f64().is_some_and(|v| v > 0.0)));
+    // The names are the preset's; the `model` field says a checkpoint was measured.
+    assert!(lines.iter().all(|l| l["model"].as_str() == model.to_str()), "{lines:?}");
 
     let lines = json_lines(&ok(&["bench", "actor", "--preset", "tiny", "--runs", "1", "--json"]));
     let names: Vec<&str> = lines.iter().map(|l| l["bench"].as_str().unwrap()).collect();

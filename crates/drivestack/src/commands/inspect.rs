@@ -102,15 +102,19 @@ pub fn bench_model(args: &BenchModelArgs) -> Result<ExitCode> {
     }
     let device = cpu_device();
     let model = load_bench_model(args.model.as_deref(), &device)?;
+    // The bench names stay those of the preset (they are tracked across runs); `model` says what was measured.
+    let measured = args.model.as_ref().map_or_else(|| "small".to_string(), |d| d.display().to_string());
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
         let t = pool.install(|| bench(&model, args.runs, args.decode_tokens))?;
         Measurement::from_values(&format!("prefill_small_t{threads}"), "ms", &t.prefill_ms_runs)
             .with("threads", threads)
+            .with("model", measured.as_str())
             .with("prompt_tokens", t.prompt_tokens)
             .print(args.json);
         Measurement::from_values(&format!("decode_small_t{threads}"), "tokens/s", &t.decode_runs)
             .with("threads", threads)
+            .with("model", measured.as_str())
             .with("decode_tokens", args.decode_tokens)
             .print(args.json);
     }
