@@ -34,12 +34,14 @@
 //! | same, ego token moved to the end of the prompt (tried, not kept) | 330 | 2.22 / 4.42 / 0.699 | same | same |
 //! | ego embedding, `--lr 2e-3`, 5 min | ≈ 375 | 2.05 / 3.50 / 0.643 | same | same |
 //! | ego embedding, `--minutes 10 --eval-stride 1`, 136 scenes | 739 | 1.51 / 3.03 / 0.637 | 1.46 / 3.55 / 0.695 | 1.36 / 2.69 / 0.789 |
-//! | text ego (no warm-up, previous session), 68 scenes | 287 | 2.75 / 5.19 / 0.751 | 1.48 / 3.58 / 0.692 | — |
+//! | text ego (`--ego text --steps 330`, same recipe), 68 scenes | 330 | 2.12 / 3.67 / 0.673 | 1.48 / 3.58 / 0.692 | 1.46 / 2.85 / 0.783 |
+//! | text ego, no warm-up (previous session), 68 scenes | 287 | 2.75 / 5.19 / 0.751 | 1.48 / 3.58 / 0.692 | — |
 //!
-//! So: the embedded ego token learns much sooner than the text form (hence the preset's default), warm-up +
-//! cosine decay + clipping keep lr 1e-3 stable; after 5–10 CPU minutes the actor beats constant velocity on FDE,
-//! is level with it on ADE, and its EPDMS is within a few points either way (single runs: two runs of the same
-//! setting differ by more than that). It does not yet reach the ego-state nearest-neighbour row, which shows
+//! So: with the same recipe and steps the embedded ego token beats the text form (ADE 1.66 against 2.12 m;
+//! hence the preset's default); warm-up + cosine decay + clipping keep lr 1e-3 stable. The actor beats constant
+//! velocity on FDE after ~4.5 and 10 minutes; on ADE it trails by 0.18 m after ~4.5 minutes and by 0.05 m
+//! after 10; its EPDMS is above constant velocity in one run and below in the other (single runs on the
+//! held-out scenes of two logs: the noise is of the size of the differences). It does not yet reach the ego-state nearest-neighbour row, which shows
 //! that the ego state alone is enough for ADE 1.36 / EPDMS 0.79: the actor underfits, it is not short of
 //! information. At 0.8 s per step of 4 samples, a quarter of the step is burn's direct convolution path for
 //! the backbone's narrow (≤ 16-channel) layers.

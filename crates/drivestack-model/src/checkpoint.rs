@@ -96,7 +96,8 @@ pub fn expected_tensors(c: &Qwen3VlConfig) -> Vec<(String, Vec<usize>, Init)> {
     out
 }
 
-fn normal(rng: &mut ChaCha8Rng) -> f32 {
+/// One standard normal draw (Box-Muller, two uniforms from `rng`); shared with the actor's seeded initialiser.
+pub(crate) fn normal(rng: &mut ChaCha8Rng) -> f32 {
     // Box-Muller; u1 in (0, 1].
     let u1: f64 = 1.0 - rng.random::<f64>();
     let u2: f64 = rng.random::<f64>();

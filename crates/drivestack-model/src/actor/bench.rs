@@ -14,15 +14,13 @@ use super::presets::preset;
 use super::prompt::{EgoState, HISTORY_FRAMES};
 use crate::error::{ModelError, Result};
 
-/// One bench result.
+/// One bench result: every timed run, so that callers can report the median, minimum and maximum.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchRecord {
     /// Bench name (`actor_*`).
     pub name: String,
-    /// Median latency, milliseconds.
-    pub value_ms: f64,
-    /// Timed runs.
-    pub runs: usize,
+    /// Latency of each timed run (the warm-up excluded), milliseconds, in run order.
+    pub samples_ms: Vec<f64>,
 }
 
 fn noise_image(w: usize, h: usize, rng: &mut ChaCha8Rng) -> ChwImage {
@@ -50,15 +48,6 @@ pub fn synthetic_observation(config: &ActorConfig, seed: u64, paired: bool) -> O
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        0.0
-    } else {
-        v[v.len() / 2]
-    }
-}
-
 fn time<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
     let t = Instant::now();
     let out = f()?;
@@ -82,11 +71,13 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
         "actor_first_candidate",
         "actor_further_candidate",
     ];
+    // The decoder inputs do not change between runs (same observation, same weights): encode them once, so the
+    // loop does not run both encoders a second, untimed time per run.
+    let prepared = actor.prepare(&tok, &obs, &ActorRequest::default())?;
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     for run in 0..=runs {
         let (_, bev) = time(|| Ok(actor.encode_bev(&obs)?.map(|t| t.sum().into_data())))?;
         let (_, vis) = time(|| Ok(actor.encode_front(&obs)?.embeds.sum().into_data()))?;
-        let prepared = actor.prepare(&tok, &obs, &ActorRequest::default())?;
         let (prefix, pre) = time(|| {
             let p = actor.prefill_prepared(&prepared);
             let _ = p.logits.clone().sum().into_data();
@@ -105,9 +96,5 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
             }
         }
     }
-    Ok(names
-        .iter()
-        .zip(samples)
-        .map(|(n, s)| BenchRecord { name: (*n).to_string(), value_ms: median(s), runs })
-        .collect())
+    Ok(names.iter().zip(samples).map(|(n, s)| BenchRecord { name: (*n).to_string(), samples_ms: s }).collect())
 }

@@ -3,9 +3,10 @@
 
 use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::checkpoint::normal;
 use crate::layers::{Dense, LayerNorm};
 
 /// A seeded source of parameters on one device.
@@ -25,17 +26,10 @@ impl Init {
         &self.device
     }
 
-    fn normal(&mut self) -> f32 {
-        // Box-Muller; u1 in (0, 1].
-        let u1: f64 = 1.0 - self.rng.random::<f64>();
-        let u2: f64 = self.rng.random::<f64>();
-        ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
-    }
-
     /// `N(0, std²)` values of `shape`.
     pub fn gaussian<const D: usize>(&mut self, shape: [usize; D], std: f32) -> Tensor<D> {
         let n: usize = shape.iter().product();
-        let data: Vec<f32> = (0..n).map(|_| std * self.normal()).collect();
+        let data: Vec<f32> = (0..n).map(|_| std * normal(&mut self.rng)).collect();
         Tensor::from_data(TensorData::new(data, shape), &self.device)
     }
 

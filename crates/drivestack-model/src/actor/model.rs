@@ -13,6 +13,7 @@ use std::path::Path;
 use burn::module::{Module, Param};
 use burn::tensor::{activation, Device, Tensor, TensorData};
 use drivestack_scene::{Camera, DrivingCommand};
+use drivestack_tokenizer::grammar::{Allowed, Grammar};
 use drivestack_tokenizer::segment::TOKENS_PER_TRAJECTORY;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -490,20 +491,27 @@ impl Actor {
     }
 
     /// Decodes one 2S-token action tail per row from a prefix (the prefix's cache is forked, so further
-    /// candidates reuse it). Tokens are restricted to the tail grammar: scale tokens at even steps, code tokens at
-    /// odd ones. Returns the ids per row.
+    /// candidates reuse it). Tokens are restricted to the tail grammar ([`Grammar::allowed_at`]: scale tokens at
+    /// even steps, code tokens at odd ones); the end token is not decoded. Returns the ids per row.
+    ///
+    /// The decoder runs 2S − 1 steps: the last token's logits would only predict the end token, so it is not fed.
     pub fn decode_actions(&self, prefix: &ActorPrefix, decoding: ActionDecoding) -> Result<Vec<Vec<u32>>> {
         let b = prefix.cache.batch();
         let mut cache = prefix.cache.clone();
         let mut logits = prefix.logits.clone();
-        let vocab = self.config.vocab;
+        let grammar = Grammar::new(self.config.vocab);
         let mut rng = match decoding {
             ActionDecoding::Sample { seed, .. } => Some(ChaCha8Rng::seed_from_u64(seed)),
             ActionDecoding::Greedy => None,
         };
         let mut out = vec![Vec::with_capacity(TOKENS_PER_TRAJECTORY); b];
         for step in 0..TOKENS_PER_TRAJECTORY {
-            let allowed = if step % 2 == 0 { vocab.scale_ids() } else { vocab.code_ids() };
+            // The allowed set of a tail step is one contiguous range; choosing within that slice of the logits is
+            // what masking everything else to −∞ would do, without touching the rest of the vocabulary.
+            let allowed = match grammar.allowed_at(step) {
+                Some(Allowed::Scales(r) | Allowed::Codes(r)) => r,
+                other => unreachable!("tail step {step} of {TOKENS_PER_TRAJECTORY} allows {other:?}"),
+            };
             let host: Vec<f32> =
                 logits.clone().into_data().try_to_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
             let v = host.len() / b;
@@ -519,7 +527,9 @@ impl Actor {
                 picked.push(id);
                 next.push(id);
             }
-            logits = self.vlm.decode(&next, &mut cache)?;
+            if step + 1 < TOKENS_PER_TRAJECTORY {
+                logits = self.vlm.decode(&next, &mut cache)?;
+            }
         }
         Ok(out)
     }

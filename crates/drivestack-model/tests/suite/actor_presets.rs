@@ -41,6 +41,20 @@ fn the_paper_preset_adds_up() {
 }
 
 #[test]
+fn the_bev_parameter_formula_matches_a_built_encoder() {
+    use drivestack_model::actor::bev::BevEncoder;
+    use drivestack_model::actor::init::Init;
+    use drivestack_model::burn::module::Module;
+    let device = cpu_device();
+    for name in ["tiny", "small"] {
+        let cfg = preset(name).expect(name).config;
+        let enc = BevEncoder::new(&cfg.bev, &mut Init::new(0, &device)).expect("encoder");
+        assert_eq!(enc.num_params(), cfg.bev.num_params(), "{name}");
+        assert_eq!(enc.pillar_points, cfg.bev.pillar_points(), "{name}");
+    }
+}
+
+#[test]
 fn every_preset_validates_and_the_small_actor_runs() {
     for name in PRESETS {
         let p = preset(name).expect(name);
@@ -113,9 +127,10 @@ fn the_bench_reports_the_fig_s1_breakdown() {
             "actor_further_candidate"
         ]
     );
-    assert!(records.iter().all(|r| r.value_ms > 0.0 && r.runs == 1));
-    // A candidate is 2S decode steps: longer than one step.
-    assert!(records[4].value_ms > records[3].value_ms);
+    // One timed run each (its one sample is the median).
+    assert!(records.iter().all(|r| r.samples_ms.len() == 1 && r.samples_ms.iter().all(|&v| v > 0.0)));
+    // A candidate is 2S - 1 decode steps: longer than one step.
+    assert!(records[4].samples_ms[0] > records[3].samples_ms[0]);
 }
 
 /// The `small` preset's latency breakdown and one training step's time (run with `--ignored --nocapture`).
@@ -125,7 +140,15 @@ fn small_bench_and_train_step() {
     use drivestack_model::actor::action_cross_entropy;
     use drivestack_model::burn::optim::{AdamConfig, GradientsParams};
     for r in run("small", 5).expect("bench") {
-        eprintln!("{} {:.2} ms ({} runs)", r.name, r.value_ms, r.runs);
+        let mut sorted = r.samples_ms.clone();
+        sorted.sort_by(f64::total_cmp);
+        eprintln!(
+            "{} {:.2} ms (median of {} runs, min {:.2})",
+            r.name,
+            sorted[sorted.len() / 2],
+            sorted.len(),
+            sorted[0]
+        );
     }
     let p = preset("small").expect("small");
     let tok = p.tokenizer.as_ref().expect("tokenizer");

@@ -1,7 +1,7 @@
 //! The bilinear sampler: values at cell centres and between them, zero padding, and gradients (to the map and
 //! to the locations) against central finite differences.
 
-use drivestack_model::actor::bev::sampler::{bilinear_sample, map_indices};
+use drivestack_model::actor::bev::sampler::{bilinear_sample, grouped_maps, map_indices};
 use drivestack_model::burn::tensor::{Tensor, TensorData};
 use drivestack_model::cpu_device;
 
@@ -89,4 +89,40 @@ fn gradients_match_finite_differences() {
         nonzero += usize::from(gt[i].abs() > 1e-6);
     }
     assert!(nonzero >= 3, "the probed entries include sampled cells");
+}
+
+#[test]
+fn grouped_maps_follow_the_attention_layouts() {
+    let device = cpu_device();
+    let ints = |t: drivestack_model::burn::tensor::Tensor<1, drivestack_model::burn::tensor::Int>| -> Vec<i64> {
+        t.into_data().convert::<i64>().try_to_vec::<i64>().expect("i64")
+    };
+    // Spatial cross-attention: [B, cams, Q, heads, P] points, point (b, cam, q, h, p) reads (b * cams + cam) * heads + h.
+    let (b, cams, q, nh, np) = (2usize, 3usize, 4usize, 2usize, 3usize);
+    let mut expect = Vec::new();
+    for bi in 0..b {
+        for cam in 0..cams {
+            for _ in 0..q {
+                for h in 0..nh {
+                    expect.extend(std::iter::repeat_n(((bi * cams + cam) * nh + h) as i64, np));
+                }
+            }
+        }
+    }
+    assert_eq!(ints(grouped_maps(b * cams, q, nh, np, &device)), expect);
+    // Temporal self-attention: [B, Q, queue, heads, P], point (b, q, t, h, p) reads (b * queue + t) * heads + h.
+    let queue = 2;
+    let mut expect = Vec::new();
+    for bi in 0..b {
+        for _ in 0..q {
+            for t in 0..queue {
+                for h in 0..nh {
+                    expect.extend(std::iter::repeat_n(((bi * queue + t) * nh + h) as i64, np));
+                }
+            }
+        }
+    }
+    assert_eq!(ints(grouped_maps(b, q, queue * nh, np, &device)), expect);
+    // One map per sample.
+    assert_eq!(ints(grouped_maps(2, 3, 1, 1, &device)), vec![0, 0, 0, 1, 1, 1]);
 }

@@ -130,12 +130,11 @@ pub fn bench_actor(args: &BenchActorArgs) -> Result<ExitCode> {
     let records = drivestack_model::actor::bench::run(&args.preset, args.runs)
         .with_context(|| format!("benchmarking the `{}` actor preset", args.preset))?;
     for r in records {
-        let mut m = Measurement::from_values(&r.name, "ms", &[r.value_ms])
+        // The library returns every timed run: median, min and max come from those samples.
+        Measurement::from_values(&r.name, "ms", &r.samples_ms)
             .with("preset", args.preset.as_str())
-            .with("threads", rayon::current_num_threads());
-        // The library reports the median of its timed runs (min and max are that median too).
-        m.runs = r.runs;
-        m.print(args.json);
+            .with("threads", rayon::current_num_threads())
+            .print(args.json);
     }
     Ok(ExitCode::SUCCESS)
 }

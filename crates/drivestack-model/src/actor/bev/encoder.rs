@@ -161,6 +161,10 @@ pub struct BevEncoder {
     /// The configuration.
     #[module(skip)]
     pub config: BevConfig,
+    /// [`BevConfig::pillar_points`], fixed by the configuration: computed once at construction, projected into
+    /// the given cameras every forward.
+    #[module(skip)]
+    pub pillar_points: Vec<Vec<[f64; 3]>>,
 }
 
 impl BevEncoder {
@@ -184,6 +188,7 @@ impl BevEncoder {
             ffn2: init.dense_scaled(c.ffn_dim, d, true, 0.5),
             norm3: init.layer_norm(d, 1e-5),
             config: c.clone(),
+            pillar_points: c.pillar_points(),
         })
     }
 
@@ -255,7 +260,7 @@ impl BevEncoder {
         let x = self.tsa.forward(queries, pos.clone(), prev, &grid);
         let x = self.norm1.forward(x);
         let feats = self.image_features(images);
-        let proj = PillarProjection::new(cameras, &c.pillar_points());
+        let proj = PillarProjection::new(cameras, &self.pillar_points);
         let x = self.sca.forward(x.clone() + pos, x, &feats, &proj);
         let x = self.norm2.forward(x);
         let f = self.ffn2.forward(activation::relu(self.ffn1.forward(x.clone())));

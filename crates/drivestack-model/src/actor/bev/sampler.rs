@@ -59,3 +59,17 @@ pub fn map_indices(maps: &[usize], device: &Device) -> Tensor<1, Int> {
     let n = data.len();
     Tensor::from_data(TensorData::new(data, [n]), device)
 }
+
+/// The map index of every sampling point laid out `[outer, queries, inner, points]` (flattened row-major), where
+/// point `(o, q, i, p)` reads map `o * inner + i`: the pattern of both attentions, whose value tables stack one
+/// map per (sample, camera or queue entry) × head. Built on `device` (arange, reshape, expand), no host copy.
+///
+/// Spatial cross-attention: `outer = B * cams`, `inner = heads`; temporal self-attention: `outer = B`,
+/// `inner = queue * heads`; the previous-BEV alignment: `outer = B`, `inner = points = 1`.
+pub fn grouped_maps(outer: usize, queries: usize, inner: usize, points: usize, device: &Device) -> Tensor<1, Int> {
+    let n = outer * queries * inner * points;
+    Tensor::<1, Int>::arange(0..(outer * inner) as i64, device)
+        .reshape([outer, 1, inner, 1])
+        .expand([outer, queries, inner, points])
+        .reshape([n])
+}

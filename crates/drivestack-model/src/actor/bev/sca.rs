@@ -9,7 +9,7 @@ use burn::tensor::{activation, Device, Tensor, TensorData};
 use drivestack_scene::Camera;
 
 use super::super::init::Init;
-use super::sampler::{bilinear_sample, map_indices};
+use super::sampler::{bilinear_sample, grouped_maps};
 use crate::layers::Dense;
 
 /// Where the pillars land in the cameras: normalised image coordinates and visibility, host-side constants.
@@ -124,13 +124,15 @@ impl SpatialCrossAttention {
             })
             .collect();
         let vis = Tensor::<5>::from_data(TensorData::new(vis, [1, ncam, q, 1, np]), &device);
+        // The map each point reads does not depend on the level: one index tensor for all of them.
+        let maps = grouped_maps(b * ncam, q, nh, np, &device);
         let mut total: Option<Tensor<5>> = None;
         for (l, feat) in feats.iter().enumerate() {
             let [bc, _, hl, wl] = feat.dims();
             // Values per (sample, camera, head): a table of [B*cams*heads*H*W, dh].
             let value = self.value_proj.forward(feat.clone().reshape([bc, c, hl * wl]).swap_dims(1, 2));
             let table = value.reshape([bc, hl * wl, nh, dh]).swap_dims(1, 2).reshape([bc * nh * hl * wl, dh]);
-            let (x, y, maps) = self.locations(&offsets, l, proj, [b, q, hl, wl], &device);
+            let (x, y) = self.locations(&offsets, l, proj, [b, q, hl, wl], &device);
             let sampled = bilinear_sample(table, hl, wl, &maps, x, y).reshape([b, ncam, q, nh, np, dh]);
             let w = weights.clone().narrow(4, l, 1).reshape([b, 1, q, nh, np]) * vis.clone();
             let level = (sampled * w.unsqueeze_dim::<6>(5)).sum_dim(4).reshape([b, ncam, q, nh, dh]);
@@ -146,8 +148,8 @@ impl SpatialCrossAttention {
         residual + self.output_proj.forward(out)
     }
 
-    /// Pixel coordinates on level `l` of every sampling point (`[B, cams, Q, heads, P]` flattened) and the map
-    /// each reads.
+    /// Pixel coordinates on level `l` of every sampling point (`[B, cams, Q, heads, P]` flattened; the map each
+    /// reads is [`grouped_maps`]`(B * cams, Q, heads, P)`).
     fn locations(
         &self,
         offsets: &Tensor<7>,
@@ -155,7 +157,7 @@ impl SpatialCrossAttention {
         proj: &PillarProjection,
         [b, q, hl, wl]: [usize; 4],
         device: &Device,
-    ) -> (Tensor<1>, Tensor<1>, burn::tensor::Tensor<1, burn::tensor::Int>) {
+    ) -> (Tensor<1>, Tensor<1>) {
         let (nh, np) = (self.heads, self.points);
         let (ncam, na) = (proj.cameras, proj.anchors);
         let per_anchor = np / na;
@@ -176,16 +178,6 @@ impl SpatialCrossAttention {
         let n = b * ncam * q * nh * np;
         let x = (rx + ox).reshape([n]);
         let y = (ry + oy).reshape([n]);
-        let mut maps = Vec::with_capacity(n);
-        for bi in 0..b {
-            for cam in 0..ncam {
-                for _ in 0..q {
-                    for h in 0..nh {
-                        maps.extend(std::iter::repeat_n((bi * ncam + cam) * nh + h, np));
-                    }
-                }
-            }
-        }
-        (x, y, map_indices(&maps, device))
+        (x, y)
     }
 }

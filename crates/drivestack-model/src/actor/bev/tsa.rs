@@ -7,7 +7,7 @@ use burn::tensor::{activation, Tensor, TensorData};
 use drivestack_scene::Pose2;
 
 use super::super::init::Init;
-use super::sampler::{bilinear_sample, map_indices};
+use super::sampler::{bilinear_sample, grouped_maps};
 use crate::layers::Dense;
 
 /// Queue length (previous, current).
@@ -68,10 +68,11 @@ pub fn align_previous(prev: Tensor<3>, grid: &BevGrid, motion: Pose2) -> Tensor<
             }
         }
     }
-    let maps: Vec<usize> = (0..b * n).map(|k| k / n).collect();
+    // Cell k of sample s reads map s.
+    let maps = grouped_maps(b, n, 1, 1, &device);
     let x = Tensor::from_data(TensorData::new(xs, [b * n]), &device);
     let y = Tensor::from_data(TensorData::new(ys, [b * n]), &device);
-    bilinear_sample(prev.reshape([b * n, c]), grid.h, grid.w, &map_indices(&maps, &device), x, y).reshape([b, n, c])
+    bilinear_sample(prev.reshape([b * n, c]), grid.h, grid.w, &maps, x, y).reshape([b, n, c])
 }
 
 /// The attention module.
@@ -132,18 +133,9 @@ impl TemporalSelfAttention {
         let n = b * q * QUEUE * nh * np;
         let x = (offsets.clone().narrow(5, 0, 1).reshape([b, q, QUEUE, nh, np]) + rx).reshape([n]);
         let y = (offsets.narrow(5, 1, 1).reshape([b, q, QUEUE, nh, np]) + ry).reshape([n]);
-        let mut maps = Vec::with_capacity(n);
-        for bi in 0..b {
-            for _ in 0..q {
-                for t in 0..QUEUE {
-                    for h in 0..nh {
-                        maps.extend(std::iter::repeat_n((bi * QUEUE + t) * nh + h, np));
-                    }
-                }
-            }
-        }
-        let sampled = bilinear_sample(table, grid.h, grid.w, &map_indices(&maps, &device), x, y)
-            .reshape([b, q, QUEUE, nh, np, dh]);
+        // Point (s, q, t, h, p) reads map (s * QUEUE + t) * heads + h of the queue-major table.
+        let maps = grouped_maps(b, q, QUEUE * nh, np, &device);
+        let sampled = bilinear_sample(table, grid.h, grid.w, &maps, x, y).reshape([b, q, QUEUE, nh, np, dh]);
         let out =
             (sampled * weights.unsqueeze_dim::<6>(5)).sum_dim(4).sum_dim(2).reshape([b, q, c]).div_scalar(QUEUE as f64);
         query + self.output_proj.forward(out)
