@@ -7,7 +7,8 @@
 //! training crate's evaluation uses it too, with the policy as a [`ScenePlanner`].
 
 use crate::cache::MetricCache;
-use crate::score::{PreparedCache, V2Options, V2Result};
+use crate::score::{simulate_for_cache, PreparedCache, V2Options, V2Result};
+use crate::state::State;
 use crate::two_stage::StageScores;
 use drivestack_scene::dataset::Dataset;
 use drivestack_scene::geom::Pose2;
@@ -159,58 +160,90 @@ pub fn evaluate(
             ci.checked_sub(1).and_then(|p| index.get(s.frames[p].token.as_str()).copied())
         })
         .collect();
-    planners
+    // Every planner's plans, simulated: EC of scene i reads the simulated plan of scene `prev_of[i]`.
+    let states: Vec<Vec<PlanStates>> = planners
         .iter()
         .map(|planner| {
-            let plans: Vec<Result<Vec<[f64; 3]>, String>> = scenes
+            scenes
                 .par_iter()
                 .zip(&caches)
-                .map(|(s, c)| match c {
-                    Err(e) => Err(e.clone()),
-                    Ok(c) => planner.plan(s, c).map_err(|e| format!("planner {}: {e}", planner.name())),
-                })
-                .collect();
-            let rows = (0..scenes.len())
-                .into_par_iter()
-                .map(|i| {
-                    let token = scenes[i].token.clone();
-                    let trajectory = plans[i].as_ref().cloned().unwrap_or_default();
-                    let scored = score_scene(&caches, &plans, i, prev_of[i], opts);
-                    progress();
-                    match scored {
-                        Ok((r, v1)) => SceneScore { token, trajectory, v2: Some(r), pdms_v1: v1, error: None },
-                        Err(e) => SceneScore { token, trajectory, v2: None, pdms_v1: None, error: Some(e) },
+                .map(|(s, c)| {
+                    let c = c.as_ref().map_err(|e| (e.clone(), None))?;
+                    let plan = planner.plan(s, c).map_err(|e| (format!("planner {}: {e}", planner.name()), None))?;
+                    match simulate_for_cache(c, &plan) {
+                        Ok(st) => Ok((plan, st)),
+                        Err(e) => Err((e.to_string(), Some(plan))),
                     }
                 })
-                .collect();
-            PlannerScores { planner: planner.name(), rows }
+                .collect()
         })
-        .collect()
+        .collect();
+    // One preparation per scene, shared by every planner.
+    let by_scene: Vec<Vec<SceneScore>> = (0..scenes.len())
+        .into_par_iter()
+        .map(|i| {
+            let prepared = caches[i].as_ref().map_err(Clone::clone).and_then(|c| {
+                PreparedCache::new(c).map(|p| (c, p)).map_err(|e| e.to_string())
+            });
+            states
+                .iter()
+                .map(|per_scene| {
+                    let row = score_row(&scenes[i].token, &prepared, per_scene, &caches, i, prev_of[i], opts);
+                    progress();
+                    row
+                })
+                .collect()
+        })
+        .collect();
+    let mut out: Vec<PlannerScores> =
+        planners.iter().map(|p| PlannerScores { planner: p.name(), rows: Vec::with_capacity(scenes.len()) }).collect();
+    for rows in by_scene {
+        for (scores, row) in out.iter_mut().zip(rows) {
+            scores.rows.push(row);
+        }
+    }
+    out
 }
 
-/// Scene `i`'s EPDMS (and PDMS v1 where the horizon allows) for its plan, with the previous frame's plan as EC's
-/// `prev` when that frame is scored too.
-fn score_scene(
+/// A planner's plan for one scene and its 41 simulated states, or the error (with the plan when it was made).
+type PlanStates = Result<(Vec<[f64; 3]>, Vec<State>), (String, Option<Vec<[f64; 3]>>)>;
+
+/// Scene `i`'s row for one planner: EPDMS (and PDMS v1 where the horizon allows), with the previous frame's
+/// simulated plan for EC when that frame was planned too. A previous frame that failed only drops EC.
+fn score_row(
+    token: &str,
+    prepared: &Result<(&MetricCache, PreparedCache), String>,
+    states: &[PlanStates],
     caches: &[Result<MetricCache, String>],
-    plans: &[Result<Vec<[f64; 3]>, String>],
     i: usize,
     prev: Option<usize>,
     opts: V2Options,
-) -> Result<(V2Result, Option<f64>), String> {
-    let cache = caches[i].as_ref().map_err(Clone::clone)?;
-    let plan = plans[i].as_ref().map_err(Clone::clone)?;
-    // EC reads the previous frame's plan; `MetricCache::validate` wants the whole previous cache beside it.
-    let prev = prev.and_then(|p| {
-        let (c, t) = (caches[p].as_ref().ok()?, plans[p].as_ref().ok()?);
-        Some(MetricCache { trajectory: t.clone(), prev: None, ..c.clone() })
+) -> SceneScore {
+    let failed = |e: String, trajectory: Vec<[f64; 3]>| SceneScore {
+        token: token.to_string(),
+        trajectory,
+        v2: None,
+        pdms_v1: None,
+        error: Some(e),
+    };
+    let (plan, st) = match &states[i] {
+        Ok((plan, st)) => (plan, st),
+        Err((e, plan)) => return failed(e.clone(), plan.clone().unwrap_or_default()),
+    };
+    let (cache, prepared) = match prepared {
+        Ok((c, p)) => (c, p),
+        Err(e) => return failed(e.clone(), plan.clone()),
+    };
+    let prev = prev.and_then(|j| {
+        let gap = cache.t0_us - caches[j].as_ref().ok()?.t0_us;
+        Some((states[j].as_ref().ok()?.1.as_slice(), gap))
     });
-    let prepared = match prev {
-        None => PreparedCache::new(cache),
-        Some(p) => PreparedCache::new(&MetricCache { prev: Some(Box::new(p)), ..cache.clone() }),
-    }
-    .map_err(|e| e.to_string())?;
-    let v1 = if cache.has_v1_horizon() { Some(prepared.score_v1(plan).map_err(|e| e.to_string())?.pdms) } else { None };
-    Ok((prepared.score_v2(plan, opts).map_err(|e| e.to_string())?, v1))
+    let v1 = match cache.has_v1_horizon().then(|| prepared.score_v1_states(st.clone())).transpose() {
+        Ok(v1) => v1.map(|r| r.pdms),
+        Err(e) => return failed(e.to_string(), plan.clone()),
+    };
+    let v2 = prepared.score_v2_states_with_prev(st.clone(), prev, opts);
+    SceneScore { token: token.to_string(), trajectory: plan.clone(), v2: Some(v2), pdms_v1: v1, error: None }
 }
 
 /// The mean of every column over the scored scenes (navsim's summary row).

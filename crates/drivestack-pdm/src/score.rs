@@ -157,6 +157,19 @@ pub struct PreparedCache {
     model_trajectory: Vec<[f64; 3]>,
 }
 
+/// Simulates an ego-local 8-pose trajectory (validated) from `initial` at `t0_us` → 41 states.
+fn simulate_trajectory(t0_us: i64, initial: &State, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
+    check_trajectory(trajectory).map_err(|(f, m)| PdmError::invalid(format!("trajectory{f}"), m))?;
+    let r = trajectory_reference(t0_us, initial, trajectory);
+    simulate(initial, &r).ok_or_else(|| sim_error("trajectory"))
+}
+
+/// Simulates a trajectory for `cache`'s ego without preparing the rest of the cache (what EC needs of the
+/// previous frame).
+pub fn simulate_for_cache(cache: &MetricCache, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
+    simulate_trajectory(cache.t0_us, &initial_state(&cache.ego), trajectory)
+}
+
 fn sim_error(field: &str) -> PdmError {
     PdmError::invalid(field, "the simulator has no solution for these poses (non-finite values)")
 }
@@ -302,9 +315,12 @@ impl PreparedCache {
 
     /// Simulates an ego-local 8-pose trajectory (validated) → 41 states.
     pub fn simulate(&self, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
-        check_trajectory(trajectory).map_err(|(f, m)| PdmError::invalid(format!("trajectory{f}"), m))?;
-        let r = trajectory_reference(self.t0_us, &self.initial, trajectory);
-        simulate(&self.initial, &r).ok_or_else(|| sim_error("trajectory"))
+        simulate_trajectory(self.t0_us, &self.initial, trajectory)
+    }
+
+    /// The cache's start time, µs (EC's frame gap is the difference of two of these).
+    pub fn t0_us(&self) -> i64 {
+        self.t0_us
     }
 
     /// EPDMS of one trajectory (navsim main; PDMS.md §1.2).
@@ -313,8 +329,21 @@ impl PreparedCache {
         Ok(self.score_v2_states(states, opts))
     }
 
-    /// EPDMS of already simulated states (41).
+    /// EPDMS of already simulated states (41), with the cache's own previous frame (if any) for EC.
     pub fn score_v2_states(&self, states: Vec<State>, opts: V2Options) -> V2Result {
+        let prev = self.prev_states.as_deref().map(|p| (p, self.prev_gap_us));
+        self.score_v2_states_with_prev(states, prev, opts)
+    }
+
+    /// EPDMS of already simulated states (41) with EC against `prev`: the previous frame's simulated plan and
+    /// the time from that frame to this one (µs) — in place of the cache's own `prev`, so that an evaluation of
+    /// many planners prepares each scene once and pairs frames itself.
+    pub fn score_v2_states_with_prev(
+        &self,
+        states: Vec<State>,
+        prev: Option<(&[State], i64)>,
+        opts: V2Options,
+    ) -> V2Result {
         let e = evaluate(&states, &self.map, &self.v2.obs, &self.centerline, self.history.as_deref(), Version::V2);
         let pdm = &self.v2.pdm;
         let norm =
@@ -332,7 +361,7 @@ impl PreparedCache {
                 }
             }
         }
-        let ec_rms = self.prev_states.as_ref().and_then(|p| extended_comfort(&states, p, self.prev_gap_us));
+        let ec_rms = prev.and_then(|(p, gap_us)| extended_comfort(&states, p, gap_us));
         let ec = ec_rms.map(|r| r.score());
         V2Result {
             multiplicative: scores.multiplicative(),

@@ -18,18 +18,25 @@ fn set(seed: u64) -> SceneSet {
     SceneSet { scenes: log.scenes, maps }
 }
 
-/// Plans like the expert, except on one scene, where it fails.
-struct FailsOn(String);
+/// Plans like the expert, except on one scene, where it fails (`Err`) or, with `nan`, returns an unusable plan.
+struct FailsOn {
+    token: String,
+    nan: bool,
+}
 
 impl ScenePlanner for FailsOn {
     fn name(&self) -> String {
-        "fails-on-one".into()
+        if self.nan { "nan-on-one" } else { "fails-on-one" }.into()
     }
     fn plan(&self, scene: &Scene, cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
-        if scene.token == self.0 {
-            Err("no plan here".into())
-        } else {
-            Ok(cache.trajectory.clone())
+        match (scene.token == self.token, self.nan) {
+            (false, _) => Ok(cache.trajectory.clone()),
+            (true, false) => Err("no plan here".into()),
+            (true, true) => {
+                let mut t = cache.trajectory.clone();
+                t[3][1] = f64::NAN;
+                Ok(t)
+            }
         }
     }
 }
@@ -39,39 +46,50 @@ fn evaluation_rows_summary_and_csv_agree() {
     let set = set(4);
     let n = set.scenes.len();
     assert!(n >= 5, "{n} scenes");
-    let failing = FailsOn(set.scenes[2].token.clone());
+    let failing = FailsOn { token: set.scenes[2].token.clone(), nan: false };
+    let nan = FailsOn { token: set.scenes[2].token.clone(), nan: true };
     let calls = AtomicUsize::new(0);
-    let planners: [&dyn ScenePlanner; 3] = [&BaselinePlanner::Expert, &BaselinePlanner::ConstantVelocity, &failing];
+    let planners: [&dyn ScenePlanner; 4] =
+        [&BaselinePlanner::Expert, &BaselinePlanner::ConstantVelocity, &failing, &nan];
     let opts = V2Options::default();
     let scores = evaluate(&set, &planners, opts, &|| {
         calls.fetch_add(1, Ordering::Relaxed);
     });
-    assert_eq!(calls.load(Ordering::Relaxed), n * 4, "one progress step per cache and per scored row");
-    assert_eq!(scores.len(), 3);
+    assert_eq!(calls.load(Ordering::Relaxed), n * 5, "one progress step per cache and per scored row");
+    assert_eq!(scores.len(), 4);
     for s in &scores {
         assert_eq!(s.rows.len(), n);
         for (r, scene) in s.rows.iter().zip(&set.scenes) {
             assert_eq!(r.token, scene.token);
         }
     }
-    let (expert, cv, fail) = (&scores[0], &scores[1], &scores[2]);
+    let (expert, cv, fail, nan_rows) = (&scores[0], &scores[1], &scores[2], &scores[3]);
     assert_eq!(expert.planner, "expert");
 
-    // Each expert row equals a direct score of its cache, with the previous scene's cache as EC's `prev`.
+    // Each expert and constant-velocity row equals a direct score of its cache with the planner's plan, with the
+    // previous scene's cache carrying the same planner's previous plan as EC's `prev` (EPDMS and PDMS v1).
     let map = set.maps.values().next().expect("one map");
     let caches: Vec<MetricCache> = set.scenes.iter().map(|s| MetricCache::from_scene(s, map).expect("cache")).collect();
-    for (i, row) in expert.rows.iter().enumerate() {
-        let mut c = caches[i].clone();
-        let has_prev =
-            i > 0 && set.scenes[i].frames[set.scenes[i].current_index() - 1].token == set.scenes[i - 1].token;
-        if has_prev {
-            c.prev = Some(Box::new(caches[i - 1].clone()));
+    for (planner, rows) in [(BaselinePlanner::Expert, expert), (BaselinePlanner::ConstantVelocity, cv)] {
+        let plans: Vec<Vec<[f64; 3]>> =
+            set.scenes.iter().zip(&caches).map(|(s, c)| planner.plan(s, c).expect("plan")).collect();
+        for (i, row) in rows.rows.iter().enumerate() {
+            let mut c = MetricCache { trajectory: plans[i].clone(), ..caches[i].clone() };
+            let has_prev =
+                i > 0 && set.scenes[i].frames[set.scenes[i].current_index() - 1].token == set.scenes[i - 1].token;
+            if has_prev {
+                c.prev = Some(Box::new(MetricCache { trajectory: plans[i - 1].clone(), ..caches[i - 1].clone() }));
+            }
+            let prepared = PreparedCache::new(&c).expect("prepared");
+            let direct = prepared.score_v2(&plans[i], opts).expect("score");
+            let v2 = row.v2.as_ref().expect("scored");
+            assert_eq!(row.trajectory, plans[i], "{planner:?} scene {i}");
+            assert_eq!(v2.epdms, direct.epdms, "{planner:?} scene {i}");
+            assert_eq!(v2.ec, direct.ec, "{planner:?} scene {i}");
+            assert_eq!(v2.ec.is_some(), has_prev, "scene {i}: EC only with a previous frame");
+            let v1 = prepared.score_v1(&plans[i]).expect("10 future frames give the v1 horizon").pdms;
+            assert_eq!(row.pdms_v1, Some(v1), "{planner:?} scene {i}");
         }
-        let direct = PreparedCache::new(&c).expect("prepared").score_v2(&c.trajectory, opts).expect("score");
-        let v2 = row.v2.as_ref().expect("expert scored");
-        assert_eq!(v2.epdms, direct.epdms, "scene {i}");
-        assert_eq!(v2.ec.is_some(), has_prev, "scene {i}: EC only with a previous frame");
-        assert!(row.pdms_v1.is_some(), "10 future frames give the v1 horizon");
     }
     // Consecutive scenes of one log: every scene but the first has its previous frame in the set.
     assert_eq!(expert.summary().scored_ec, n - 1);
@@ -86,6 +104,18 @@ fn evaluation_rows_summary_and_csv_agree() {
     }
     // Scene 3's previous frame (scene 2) has no plan: it is scored without EC.
     assert!(fail.rows[3].v2.as_ref().expect("scored").ec.is_none());
+
+    // An unusable plan (NaN) is an error of its own scene only: the next scene is scored, without EC.
+    let e = nan_rows.rows[2].error.as_deref().unwrap_or_default();
+    assert!(e.contains("trajectory[3]") && nan_rows.rows[2].v2.is_none(), "{e:?}");
+    assert!(nan_rows.rows[3].v2.as_ref().expect("scored").ec.is_none());
+    for i in (0..n).filter(|&i| i != 2 && i != 3) {
+        assert_eq!(nan_rows.rows[i].v2.as_ref().map(|v| v.epdms), expert.rows[i].v2.as_ref().map(|v| v.epdms));
+    }
+    assert_eq!(
+        nan_rows.rows[3].v2.as_ref().map(|v| v.epdms_no_ec),
+        expert.rows[3].v2.as_ref().map(|v| v.epdms_no_ec)
+    );
 
     // The summary is the mean of the rows.
     let es = expert.summary();
