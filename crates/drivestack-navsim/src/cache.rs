@@ -6,17 +6,20 @@
 //! 8 frames), so the scene handed to `from_scene` keeps 8 future frames even when it has 10 (navtest).
 //!
 //! Incremental caching: each `<token>.json` has a sidecar `<token>.inputs` holding the SHA-256 of the inputs
-//! (the scene file, the map file, and this crate's cache format version); a token whose sidecar matches is
-//! skipped.
+//! (the scene file, the digest of the map, this crate's cache format version [`CACHE_BUILDER_VERSION`] and
+//! `drivestack_pdm`'s [`METRIC_CACHE_VERSION`]); a token whose sidecar matches is skipped.
 
 use crate::error::{NavsimError, Result};
+use drivestack_pdm::scene_cache::METRIC_CACHE_VERSION;
 use drivestack_pdm::MetricCache;
-use drivestack_scene::dataset::Dataset;
+use drivestack_scene::dataset::{atomic_write, Dataset};
 use drivestack_scene::{Map, Scene};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
-use std::path::{Path, PathBuf};
+use std::collections::BTreeMap;
+use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// Future frames navsim's v2 metric cache observes (4 s at 2 Hz).
 pub const CACHE_FUTURE_FRAMES: usize = 8;
@@ -33,15 +36,32 @@ pub fn build_metric_cache(scene: &Scene, map: &Map) -> Result<MetricCache> {
     Ok(MetricCache::from_scene(&s, map)?)
 }
 
-/// Maps loaded once per name: the map and its JSON bytes (part of the input hash).
-type MapCache = std::sync::Mutex<std::collections::BTreeMap<String, std::sync::Arc<(Map, Vec<u8>)>>>;
+/// A map loaded once per name: the map and the SHA-256 of its JSON serialization (part of every input hash of
+/// the scenes on it; hashed once per run, not once per token).
+struct LoadedMap {
+    map: Map,
+    digest: [u8; 32],
+}
+
+/// Maps loaded once per name.
+type MapCache = Mutex<BTreeMap<String, Arc<LoadedMap>>>;
 
 /// What [`cache_dataset`] did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Default)]
 pub struct CacheSummary {
+    /// Tokens whose cache was (re)written.
     pub built: usize,
+    /// Tokens whose inputs were unchanged.
     pub skipped: usize,
-    pub failed: usize,
+    /// Tokens that could not be cached, in the dataset's token order.
+    pub failures: Vec<CacheFailure>,
+}
+
+impl CacheSummary {
+    /// Number of tokens that could not be cached.
+    pub fn failed(&self) -> usize {
+        self.failures.len()
+    }
 }
 
 /// One token that could not be cached.
@@ -51,6 +71,7 @@ pub struct CacheFailure {
     pub error: NavsimError,
 }
 
+/// SHA-256 of the parts, each prefixed with its length (so that moving bytes between parts changes the hash).
 fn sha256_hex(parts: &[&[u8]]) -> String {
     let mut h = Sha256::new();
     for p in parts {
@@ -60,32 +81,29 @@ fn sha256_hex(parts: &[&[u8]]) -> String {
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| NavsimError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| NavsimError::io(path, e))
+/// The input hash of one token's cache: both version stamps (this crate's and `drivestack_pdm`'s), the scene
+/// file's bytes and the digest of its map.
+fn input_hash(scene_bytes: &[u8], map_digest: &[u8; 32]) -> String {
+    sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), METRIC_CACHE_VERSION.as_bytes(), scene_bytes, map_digest])
 }
 
 /// Builds `out/<token>.json` for every scene of a dataset, in parallel, skipping tokens whose inputs are
 /// unchanged. `progress` is called once per finished token (from worker threads). Failures are collected, not
 /// fatal: the others are still written.
-pub fn cache_dataset(
-    dataset_dir: &Path,
-    out: &Path,
-    progress: &(dyn Fn() + Sync),
-) -> Result<(CacheSummary, Vec<CacheFailure>)> {
+pub fn cache_dataset(dataset_dir: &Path, out: &Path, progress: &(dyn Fn() + Sync)) -> Result<CacheSummary> {
     let ds = Dataset::open(dataset_dir)?;
     std::fs::create_dir_all(out).map_err(|e| NavsimError::io(out, e))?;
     let tokens: Vec<String> = ds.scene_tokens(None)?.into_iter().map(String::from).collect();
     let maps: MapCache = Default::default();
-    let map_of = |name: &str| -> Result<std::sync::Arc<(Map, Vec<u8>)>> {
+    let map_of = |name: &str| -> Result<Arc<LoadedMap>> {
         if let Some(m) = maps.lock().expect("map cache lock").get(name) {
             return Ok(m.clone());
         }
         let layers = ds.load_map(name)?;
         let bytes = serde_json::to_vec(&layers)
             .map_err(|e| NavsimError::Cache { path: dataset_dir.to_path_buf(), message: format!("map {name}: {e}") })?;
-        let m = std::sync::Arc::new((Map::new(layers), bytes));
+        let digest: [u8; 32] = Sha256::digest(&bytes).into();
+        let m = Arc::new(LoadedMap { map: Map::new(layers), digest });
         maps.lock().expect("map cache lock").insert(name.to_string(), m.clone());
         Ok(m)
     };
@@ -94,24 +112,19 @@ pub fn cache_dataset(
         .par_iter()
         .filter_map(|token| {
             let r = (|| -> Result<bool> {
-                let scene_path: PathBuf = ds.scene_path(token).ok_or_else(|| NavsimError::Scene {
-                    token: token.clone(),
-                    message: "not in the dataset manifest".into(),
-                })?;
-                let scene_bytes = std::fs::read(&scene_path).map_err(|e| NavsimError::io(&scene_path, e))?;
-                let scene = ds.scene(token)?;
+                let (scene, scene_bytes) = ds.scene_and_bytes(token)?;
                 let map = map_of(&scene.map_name)?;
-                let hash = sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), &scene_bytes, &map.1]);
+                let hash = input_hash(&scene_bytes, &map.digest);
                 let json_path = out.join(format!("{token}.json"));
                 let sidecar = out.join(format!("{token}.inputs"));
                 if json_path.is_file() && std::fs::read_to_string(&sidecar).is_ok_and(|h| h.trim() == hash) {
                     return Ok(false);
                 }
-                let cache = build_metric_cache(&scene, &map.0)?;
+                let cache = build_metric_cache(&scene, &map.map)?;
                 let json = serde_json::to_vec(&cache)
                     .map_err(|e| NavsimError::Cache { path: json_path.clone(), message: e.to_string() })?;
-                write_atomic(&json_path, &json)?;
-                write_atomic(&sidecar, format!("{hash}\n").as_bytes())?;
+                atomic_write(&json_path, &json)?;
+                atomic_write(&sidecar, format!("{hash}\n").as_bytes())?;
                 Ok(true)
             })();
             progress();
@@ -128,6 +141,31 @@ pub fn cache_dataset(
             }
         })
         .collect();
-    let summary = CacheSummary { built: built.into_inner(), skipped: skipped.into_inner(), failed: failures.len() };
-    Ok((summary, failures))
+    Ok(CacheSummary { built: built.into_inner(), skipped: skipped.into_inner(), failures })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_hash_depends_on_every_input() {
+        let base = input_hash(b"scene", &[1; 32]);
+        assert_eq!(base.len(), 64);
+        assert_eq!(base, input_hash(b"scene", &[1; 32]));
+        assert_ne!(base, input_hash(b"scenf", &[1; 32]));
+        assert_ne!(base, input_hash(b"scene", &[2; 32]));
+        // Both version stamps are hashed, each as its own length-prefixed part.
+        let manual =
+            sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), METRIC_CACHE_VERSION.as_bytes(), b"scene", &[1; 32]]);
+        assert_eq!(base, manual);
+        let without_pdm = sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), b"scene", &[1; 32]]);
+        assert_ne!(base, without_pdm);
+    }
+
+    #[test]
+    fn sha256_hex_matches_the_published_test_vector() {
+        // SHA-256 of 8 zero bytes (the length prefix of one empty part).
+        assert_eq!(sha256_hex(&[b""]), "af5570f5a1810b7af78caf4bc70a660f0df51e42baf91d4de5b2328de0e83dfc");
+    }
 }

@@ -48,6 +48,10 @@ pub enum NavsimError {
     Dataset(#[from] drivestack_scene::dataset::DatasetError),
     #[error("{path}: {message}")]
     Cache { path: PathBuf, message: String },
+    /// A reference plan cannot be built from its inputs (e.g. a metric cache's PDM-Closed reference lacks a
+    /// sample time).
+    #[error("{plan} plan: {message}")]
+    Plan { plan: &'static str, message: String },
 }
 
 /// Results of this crate.

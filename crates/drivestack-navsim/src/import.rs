@@ -25,8 +25,13 @@ pub struct ImportOptions {
 }
 
 /// Imports the scenes selected by the filter into a new dataset at `out` (`overwrite` replaces a previous one).
+/// A filter that selects no scene is an error raised before `out` is touched, so it never wipes a previous
+/// dataset.
 pub fn import_dataset(opts: &ImportOptions, out: &Path, overwrite: bool) -> Result<Manifest> {
     let scenes = load_scenes(&opts.logs, &opts.filter)?;
+    if scenes.is_empty() {
+        return Err(NavsimError::Log { path: opts.logs.clone(), message: "the scene filter selects no scene".into() });
+    }
     let split = opts
         .split
         .clone()
@@ -69,9 +74,6 @@ pub fn import_dataset(opts: &ImportOptions, out: &Path, overwrite: bool) -> Resu
             }
         }
         writer.write_scene(&split, &scene)?;
-    }
-    if scenes.is_empty() {
-        return Err(NavsimError::Log { path: opts.logs.clone(), message: "the scene filter selects no scene".into() });
     }
     Ok(writer.finish()?)
 }

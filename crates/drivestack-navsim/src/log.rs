@@ -6,6 +6,7 @@
 
 use crate::error::{NavsimError, Result};
 use crate::pickle::{self, ArrayData, Value};
+use drivestack_scene::geom::Quaternion;
 use drivestack_scene::CameraName;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -74,21 +75,16 @@ pub struct LogFrame {
     pub anns: LogAnnotations,
 }
 
-/// pyquaternion's `Quaternion(w, x, y, z).yaw_pitch_roll[0]`: normalised only when |1 − Σq²| ≥ 1e-14, then
-/// `atan2(2(w·z − x·y), 1 − 2(y² + z²))` — note the minus sign (README §3.1 of the fixture).
+/// pyquaternion's `Quaternion(w, x, y, z).yaw_pitch_roll[0]`: [`Quaternion::yaw`] (normalised only when
+/// |1 − Σq²| ≥ 1e-14, then `atan2(2(w·z − x·y), 1 − 2(y² + z²))` — note the minus sign, README §3.1 of the
+/// fixture), except that a quaternion of zero norm is left unnormalised as pyquaternion leaves it (yaw 0, not
+/// NaN).
 pub fn pyquaternion_yaw(q: [f64; 4]) -> f64 {
     let ss = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
-    let q = if (1.0 - ss).abs() < 1e-14 {
-        q
-    } else {
-        let n = ss.sqrt();
-        if n > 0.0 {
-            [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-        } else {
-            q
-        }
-    };
-    (2.0 * (q[0] * q[3] - q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+    if ss == 0.0 {
+        return (2.0 * (q[0] * q[3] - q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
+    }
+    Quaternion { w: q[0], x: q[1], y: q[2], z: q[3] }.yaw()
 }
 
 impl LogFrame {
@@ -335,5 +331,22 @@ fn strings_of(v: &Value) -> Option<Vec<String>> {
             l.iter().map(|x| if let Value::Str(s) = x { Some(s.clone()) } else { None }).collect()
         }
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pyquaternion_yaw_normalises_like_pyquaternion() {
+        // 90° about +z, not unit length: normalised first.
+        let q = [2.0, 0.0, 0.0, 2.0];
+        assert!((pyquaternion_yaw(q) - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        // 180° about +z: π; 180° about +x (roll only): 0.
+        assert_eq!(pyquaternion_yaw([0.0, 0.0, 0.0, 1.0]), std::f64::consts::PI);
+        assert_eq!(pyquaternion_yaw([0.0, 1.0, 0.0, 0.0]), 0.0);
+        // The zero quaternion stays unnormalised (pyquaternion skips a zero norm): yaw 0, not NaN.
+        assert_eq!(pyquaternion_yaw([0.0; 4]), 0.0);
     }
 }

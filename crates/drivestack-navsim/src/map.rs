@@ -21,8 +21,11 @@ use drivestack_scene::map::{
     StopLineKind, TurnType,
 };
 use drivestack_scene::MapLayers;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+
+/// An id -> ids index of the lane graph, each list in the order its source layer (or list) is read.
+type Multimap = BTreeMap<MapId, Vec<MapId>>;
 
 /// Name of nuPlan's map index file (navsim hard-codes `nuplan-maps-v1.0`).
 pub const MAP_INDEX: &str = "nuplan-maps-v1.0.json";
@@ -185,6 +188,17 @@ impl ProjectedMap {
         let lane_feats = self.layer("lanes_polygons");
         let conn_feats = self.layer("lane_connectors");
         let rbc_feats = self.layer("lane_group_connectors");
+        // Lane id -> connectors leaving / entering it, in layer order (built once: a city map has tens of
+        // thousands of lanes and connectors).
+        let (mut conns_from_lane, mut conns_to_lane) = (Multimap::new(), Multimap::new());
+        for c in conn_feats {
+            if let Some(l) = id(c, "exit_lane_fid") {
+                conns_from_lane.entry(l).or_default().push(fid(c));
+            }
+            if let Some(l) = id(c, "entry_lane_fid") {
+                conns_to_lane.entry(l).or_default().push(fid(c));
+            }
+        }
 
         let mut lanes: Vec<Lane> = Vec::new();
         for f in lane_feats {
@@ -205,16 +219,8 @@ impl ProjectedMap {
                 right_boundary_id: id(f, "right_boundary_fid").unwrap_or(0),
                 left_neighbor: None,
                 right_neighbor: None,
-                outgoing_connectors: conn_feats
-                    .iter()
-                    .filter(|c| id(c, "exit_lane_fid") == Some(lane_id))
-                    .map(fid)
-                    .collect(),
-                incoming_connectors: conn_feats
-                    .iter()
-                    .filter(|c| id(c, "entry_lane_fid") == Some(lane_id))
-                    .map(fid)
-                    .collect(),
+                outgoing_connectors: conns_from_lane.get(&lane_id).cloned().unwrap_or_default(),
+                incoming_connectors: conns_to_lane.get(&lane_id).cloned().unwrap_or_default(),
             });
         }
         // Neighbours: adjacent lane_index in the same roadblock.
@@ -269,6 +275,10 @@ impl ProjectedMap {
             });
         }
 
+        let mut conns_of_rbc = Multimap::new();
+        for c in &lane_connectors {
+            conns_of_rbc.entry(c.roadblock_connector_id).or_default().push(c.id);
+        }
         let mut roadblock_connectors = Vec::new();
         for f in rbc_feats {
             let rid = fid(f);
@@ -278,25 +288,30 @@ impl ProjectedMap {
                 from_roadblock: id(f, "from_lane_group_fid").unwrap_or(0),
                 to_roadblock: id(f, "to_lane_group_fid").unwrap_or(0),
                 intersection_id: id(f, "intersection_fid"),
-                lane_connector_ids: lane_connectors
-                    .iter()
-                    .filter(|c| c.roadblock_connector_id == rid)
-                    .map(|c| c.id)
-                    .collect(),
+                lane_connector_ids: conns_of_rbc.get(&rid).cloned().unwrap_or_default(),
             });
         }
 
+        let mut lanes_of_block: BTreeMap<MapId, Vec<&Lane>> = BTreeMap::new();
+        for l in &lanes {
+            lanes_of_block.entry(l.roadblock_id).or_default().push(l);
+        }
+        let (mut rbcs_into, mut rbcs_from) = (Multimap::new(), Multimap::new());
+        for c in &roadblock_connectors {
+            rbcs_into.entry(c.to_roadblock).or_default().push(c.id);
+            rbcs_from.entry(c.from_roadblock).or_default().push(c.id);
+        }
         let mut roadblocks = Vec::new();
         for f in self.layer("lane_groups_polygons") {
             let rid = fid(f);
-            let mut members: Vec<&Lane> = lanes.iter().filter(|l| l.roadblock_id == rid).collect();
+            let mut members: Vec<&Lane> = lanes_of_block.get(&rid).cloned().unwrap_or_default();
             members.sort_by_key(|l| (l.index, l.id));
             roadblocks.push(Roadblock {
                 id: rid,
                 polygon: self.single_polygon("lane_groups_polygons", f, "roadblock")?,
                 lane_ids: members.iter().map(|l| l.id).collect(),
-                incoming: roadblock_connectors.iter().filter(|c| c.to_roadblock == rid).map(|c| c.id).collect(),
-                outgoing: roadblock_connectors.iter().filter(|c| c.from_roadblock == rid).map(|c| c.id).collect(),
+                incoming: rbcs_into.get(&rid).cloned().unwrap_or_default(),
+                outgoing: rbcs_from.get(&rid).cloned().unwrap_or_default(),
             });
         }
 
@@ -313,6 +328,14 @@ impl ProjectedMap {
             }
         }
 
+        // Stop polygon id -> the connectors naming it (each connector once), in connector order.
+        let mut conns_of_stop = Multimap::new();
+        for c in &lane_connectors {
+            let named: BTreeSet<MapId> = c.stop_line_ids.iter().copied().collect();
+            for sid in named {
+                conns_of_stop.entry(sid).or_default().push(c.id);
+            }
+        }
         let mut stop_lines = Vec::new();
         for f in self.layer("stop_polygons") {
             let sid = fid(f);
@@ -323,8 +346,7 @@ impl ProjectedMap {
                 Some(4) => StopLineKind::Yield,
                 _ => StopLineKind::TrafficLight,
             };
-            let lane_connector_ids: Vec<MapId> =
-                lane_connectors.iter().filter(|c| c.stop_line_ids.contains(&sid)).map(|c| c.id).collect();
+            let lane_connector_ids: Vec<MapId> = conns_of_stop.get(&sid).cloned().unwrap_or_default();
             for polygon in self.polygon_parts("stop_polygons", f)? {
                 stop_lines.push(StopLine { id: sid, polygon, kind, lane_connector_ids: lane_connector_ids.clone() });
             }

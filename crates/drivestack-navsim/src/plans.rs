@@ -1,6 +1,7 @@
 //! The three reference plans navsim's evaluation scores on a scene: the human agent's, the constant-velocity
 //! agent's and the PDM-Closed reference of a metric cache, as ego-local trajectories of 8 poses at 0.5 s.
 
+use crate::error::{NavsimError, Result};
 use crate::scene::NavsimScene;
 use drivestack_pdm::MetricCache;
 
@@ -35,16 +36,35 @@ pub fn matrix_relative(origin: [f64; 3], pose: [f64; 3]) -> [f64; 3] {
 }
 
 /// The PDM-Closed plan of a metric cache: its reference sampled at 0.5 … 4.0 s, relative to the ego state.
-pub fn pdm_closed_plan(cache: &MetricCache) -> Vec<[f64; 3]> {
+/// Errors (naming the missing time) when the reference lacks one of the 8 sample times.
+pub fn pdm_closed_plan(cache: &MetricCache) -> Result<Vec<[f64; 3]>> {
     let origin = [cache.ego.x, cache.ego.y, cache.ego.heading];
     (1..=8)
-        .filter_map(|k| {
+        .map(|k| {
             let t = k as f64 * 0.5;
             cache
                 .pdm_reference
                 .iter()
                 .find(|s| (s[0] - t).abs() < 1e-9)
                 .map(|s| matrix_relative(origin, [s[1], s[2], s[3]]))
+                .ok_or_else(|| NavsimError::Plan {
+                    plan: "PDM-Closed",
+                    message: format!("the metric cache's reference has no state at t = {t} s (t0 {} us)", cache.t0_us),
+                })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matrix_relative_inverts_the_origin() {
+        let origin = [10.0, -4.0, std::f64::consts::FRAC_PI_2];
+        // One metre ahead of an ego facing +y is (0, 1) + origin in the global frame.
+        let p = matrix_relative(origin, [10.0, -3.0, std::f64::consts::PI]);
+        assert!((p[0] - 1.0).abs() < 1e-12 && p[1].abs() < 1e-12, "{p:?}");
+        assert!((p[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "{p:?}");
+    }
 }

@@ -7,7 +7,7 @@
 
 use crate::error::{NavsimError, Result};
 use crate::log::{read_log, LogCamera, LogFrame};
-use drivestack_scene::geom::{Point2, Pose2, Pose3};
+use drivestack_scene::geom::{normalize_angle, Point2, Pose2, Pose3};
 use drivestack_scene::{
     Agent, AgentKind, Camera, CameraName, DrivingCommand, EgoStatus, Frame, LightState, Scene, TrafficLightStatus,
 };
@@ -48,24 +48,29 @@ impl SceneFilter {
     }
 
     /// Reads a navsim split yaml (`scene_filter/*.yaml`): scalar fields and the `log_names` / `tokens` lists.
-    /// Only the YAML subset these files use is understood (`key: value`, `- item` lists, comments).
+    /// Only the YAML subset these files use is understood (`key: value`, `- item` block lists, flow lists of
+    /// plain or quoted scalars `[a, 'b']`, comments); anything else given to a list key is an error.
     pub fn read_yaml(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| NavsimError::io(path, e))?;
         Self::parse_yaml(&text).map_err(|message| NavsimError::Filter { path: path.to_path_buf(), message })
     }
 
+    /// [`SceneFilter::read_yaml`] on text. The list keys follow YAML: a key with no value and no items,
+    /// `null` or `~` is null (no filter: `None`); `[]` is an empty list (selects nothing: `Some([])`).
     pub fn parse_yaml(text: &str) -> std::result::Result<Self, String> {
         let mut f = SceneFilter::navtest();
-        let mut list: Option<(String, Vec<String>)> = None;
+        // A list key whose value is on the following `- item` lines: (key, items).
+        let mut block: Option<(String, Vec<String>)> = None;
         let unquote = |s: &str| s.trim().trim_matches('\'').trim_matches('"').to_string();
-        let flush = |f: &mut SceneFilter, list: &mut Option<(String, Vec<String>)>| {
-            if let Some((k, v)) = list.take() {
-                match k.as_str() {
-                    "log_names" => f.log_names = Some(v),
-                    "tokens" => f.tokens = Some(v),
-                    _ => {}
-                }
+        let set = |f: &mut SceneFilter, key: &str, v: Option<Vec<String>>| match key {
+            "log_names" => f.log_names = v,
+            _ => f.tokens = v,
+        };
+        let flush = |f: &mut SceneFilter, block: &mut Option<(String, Vec<String>)>| {
+            if let Some((k, v)) = block.take() {
+                // A key without items is YAML null.
+                set(f, &k, (!v.is_empty()).then_some(v));
             }
         };
         for (no, raw) in text.lines().enumerate() {
@@ -74,13 +79,13 @@ impl SceneFilter {
                 continue;
             }
             if let Some(item) = line.trim_start().strip_prefix("- ") {
-                match list.as_mut() {
+                match block.as_mut() {
                     Some((_, v)) => v.push(unquote(item)),
                     None => return Err(format!("line {}: list item outside a list", no + 1)),
                 }
                 continue;
             }
-            flush(&mut f, &mut list);
+            flush(&mut f, &mut block);
             let Some((k, v)) = line.split_once(':') else {
                 return Err(format!("line {}: expected `key: value`", no + 1));
             };
@@ -93,22 +98,49 @@ impl SceneFilter {
                 "frame_interval" => f.frame_interval = int(v)?,
                 "has_route" => f.has_route = matches!(v, "true" | "True"),
                 "max_scenes" => f.max_scenes = if null { None } else { Some(int(v)?) },
-                "log_names" | "tokens" if v == "[]" => {
-                    list = Some((k.to_string(), Vec::new()));
+                "log_names" | "tokens" if v.is_empty() => block = Some((k.to_string(), Vec::new())),
+                "log_names" | "tokens" if null => set(&mut f, k, None),
+                "log_names" | "tokens" => {
+                    let items = parse_flow_list(v).map_err(|m| format!("line {}: `{k}`: {m}", no + 1))?;
+                    set(&mut f, k, Some(items));
                 }
-                "log_names" | "tokens" if null => list = Some((k.to_string(), Vec::new())),
                 _ => {}
             }
-            if (k == "log_names" || k == "tokens") && v == "null" {
-                list = None;
-            }
         }
-        flush(&mut f, &mut list);
+        flush(&mut f, &mut block);
         if f.num_history_frames == 0 || f.frame_interval == 0 {
             return Err("num_history_frames and frame_interval must be positive".into());
         }
         Ok(f)
     }
+}
+
+/// A one-line YAML flow list of scalars (`[a, 'b', "c"]`, `[]`): its items, unquoted. Nested collections,
+/// quoted commas and anything that is not a bracketed list are refused.
+fn parse_flow_list(v: &str) -> std::result::Result<Vec<String>, String> {
+    let inner = v
+        .strip_prefix('[')
+        .and_then(|r| r.strip_suffix(']'))
+        .ok_or_else(|| format!("expected `null`, a `- item` list or a flow list `[a, b]`, found {v:?}"))?;
+    if inner.trim().is_empty() {
+        return Ok(Vec::new());
+    }
+    inner
+        .split(',')
+        .map(|item| {
+            let t = item.trim();
+            let quoted = t.len() >= 2
+                && ((t.starts_with('\'') && t.ends_with('\'')) || (t.starts_with('"') && t.ends_with('"')));
+            let body = if quoted { &t[1..t.len() - 1] } else { t };
+            if body.is_empty() && !quoted {
+                return Err(format!("empty item in flow list {v:?}"));
+            }
+            if body.contains(['[', ']', '{', '}', '\'', '"']) {
+                return Err(format!("unsupported item {t:?} in flow list {v:?} (nested or partly quoted)"));
+            }
+            Ok(body.to_string())
+        })
+        .collect()
 }
 
 /// Width and height of the image at a log's camera `data_path` (`None`: unknown, NAVSIM's 1920 × 1080 is used).
@@ -141,30 +173,22 @@ pub struct LocalEgoStatus {
     pub driving_command: [i64; 4],
 }
 
-/// navsim's `normalize_angle`: `arctan2(sin a, cos a)`.
-fn normalize(a: f64) -> f64 {
-    a.sin().atan2(a.cos())
-}
-
-/// navsim's `convert_absolute_to_relative_se2_array`.
+/// navsim's `convert_absolute_to_relative_se2_array`: [`Pose2::relative`] of each pose. Bit-identical to
+/// navsim's rotation by `-origin[2]` since `sin(-h) == -sin(h)` exactly.
 pub fn absolute_to_relative(origin: [f64; 3], poses: &[[f64; 3]]) -> Vec<[f64; 3]> {
-    let theta = -origin[2];
-    let (s, c) = theta.sin_cos();
-    poses
-        .iter()
-        .map(|p| {
-            let (dx, dy) = (p[0] - origin[0], p[1] - origin[1]);
-            [dx * c + dy * -s, dx * s + dy * c, normalize(p[2] - origin[2])]
-        })
-        .collect()
+    let origin = Pose2::from(origin);
+    poses.iter().map(|&p| origin.relative(Pose2::from(p)).into()).collect()
 }
 
-/// navsim's `convert_relative_to_absolute_se2_array`.
+/// navsim's `convert_relative_to_absolute_se2_array`. Kept apart from [`Pose2::compose`], which adds the
+/// origin first (`x + (c·u − s·v)` vs navsim's `(u·c − v·s) + x`) and so differs in the last bit.
 pub fn relative_to_absolute(origin: [f64; 3], poses: &[[f64; 3]]) -> Vec<[f64; 3]> {
     let (s, c) = origin[2].sin_cos();
     poses
         .iter()
-        .map(|p| [(p[0] * c + p[1] * -s) + origin[0], (p[0] * s + p[1] * c) + origin[1], normalize(p[2] + origin[2])])
+        .map(|p| {
+            [(p[0] * c + p[1] * -s) + origin[0], (p[0] * s + p[1] * c) + origin[1], normalize_angle(p[2] + origin[2])]
+        })
         .collect()
 }
 
@@ -274,7 +298,6 @@ pub fn camera_to_scene(name: CameraName, c: &LogCamera, width: u32, height: u32)
 pub fn frame_to_scene(f: &LogFrame) -> Result<Frame> {
     let err = |m: String| NavsimError::Scene { token: f.token.clone(), message: m };
     let pose = f.global_pose();
-    let (s, c) = pose[2].sin_cos();
     let a = &f.anns;
     let local: Vec<[f64; 3]> = a.boxes.iter().map(|b| [b[0], b[1], b[6]]).collect();
     let global = relative_to_absolute(pose, &local);
@@ -282,8 +305,7 @@ pub fn frame_to_scene(f: &LogFrame) -> Result<Frame> {
     for (i, b) in a.boxes.iter().enumerate() {
         let kind = agent_kind(&a.names[i]).ok_or_else(|| err(format!("unknown object class {:?}", a.names[i])))?;
         let v = a.velocity_3d[i];
-        let velocity =
-            if kind.is_dynamic() { Point2::new(v[0] * c - v[1] * s, v[0] * s + v[1] * c) } else { Point2::default() };
+        let velocity = if kind.is_dynamic() { Point2::new(v[0], v[1]).rotate(pose[2]) } else { Point2::default() };
         agents.push(Agent {
             track_token: a.track_tokens[i].clone(),
             kind,
@@ -380,4 +402,54 @@ pub fn windows(frames: &[LogFrame], filter: &SceneFilter) -> Vec<NavsimScene> {
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> SceneFilter {
+        SceneFilter::parse_yaml(text).unwrap()
+    }
+
+    #[test]
+    fn yaml_null_list_keys_mean_no_filter() {
+        for v in ["", " ~", " null"] {
+            let f = parse(&format!("log_names:{v}\ntokens:{v}\nmax_scenes: 3\n"));
+            assert_eq!((f.log_names, f.tokens, f.max_scenes), (None, None, Some(3)), "value {v:?}");
+        }
+        // A key without items at the end of the file is null too.
+        assert_eq!(parse("tokens: ['a']\nlog_names:\n").log_names, None);
+    }
+
+    #[test]
+    fn yaml_empty_flow_list_selects_nothing() {
+        let f = parse("log_names: []\ntokens: [ ]\n");
+        assert_eq!(f.log_names, Some(Vec::new()));
+        assert_eq!(f.tokens, Some(Vec::new()));
+    }
+
+    #[test]
+    fn yaml_block_and_flow_lists_give_the_same_items() {
+        let block = parse("log_names:\n  - 'log_a'\n  - \"log_b\" # comment\n  - log_c\ntokens:\n- t1\n");
+        let flow = parse("log_names: ['log_a', \"log_b\", log_c] # comment\ntokens: [t1]\n");
+        let want = Some(vec!["log_a".to_string(), "log_b".to_string(), "log_c".to_string()]);
+        assert_eq!(block.log_names, want);
+        assert_eq!(flow.log_names, want);
+        assert_eq!(block.tokens, Some(vec!["t1".to_string()]));
+        assert_eq!(flow.tokens, block.tokens);
+    }
+
+    #[test]
+    fn yaml_unsupported_list_values_are_errors_naming_the_key() {
+        for v in ["[a, [b]]", "[a, 'b, c']", "[a,, b]", "log_a", "[a, b"] {
+            let err = SceneFilter::parse_yaml(&format!("num_future_frames: 8\nlog_names: {v}\n")).unwrap_err();
+            assert!(err.contains("line 2") && err.contains("`log_names`"), "{v}: {err}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("split.yaml");
+        std::fs::write(&path, "tokens: [a, {b: c}]\n").unwrap();
+        let err = SceneFilter::read_yaml(&path).unwrap_err().to_string();
+        assert!(err.contains("split.yaml") && err.contains("`tokens`"), "{err}");
+    }
 }

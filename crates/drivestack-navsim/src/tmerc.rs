@@ -2,7 +2,9 @@
 //! extended transverse Mercator of Poder and Engsager (K. Engsager, K. Poder, "A highly accurate world wide
 //! algorithm for the transverse Mercator mapping (almost)", XXIII ICA, 2007), i.e. Krüger's n-series of order 6
 //! through the conformal (Gaussian) latitude, evaluated with Clenshaw summation, the complex one for the
-//! Gauss–Krüger step. Accuracy: well under a nanometre within the UTM zones' use.
+//! Gauss–Krüger step. Tested accuracy: within 1e-6 m of PROJ's UTM coordinates of the fixture map (more than
+//! a thousand vertices, `tests/fixture.rs`), and within 1e-3 m of a meridian-arc reference value in the unit
+//! tests; the method's own truncation error is far smaller than either bound.
 
 /// WGS84 semi-major axis (m).
 pub const WGS84_A: f64 = 6_378_137.0;

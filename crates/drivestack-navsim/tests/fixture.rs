@@ -99,7 +99,9 @@ fn scenes_equal_expected() {
         assert_eq!(s.metadata.num_future_frames, 10);
         let ft: Vec<&str> = e["frame_tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
         assert_eq!(s.frames.iter().map(|f| f.token.as_str()).collect::<Vec<_>>(), ft);
-        for (st, es) in s.agent_input().iter().zip(e["agent_input"]["ego_statuses"].as_array().unwrap()) {
+        let (input, expected_input) = (s.agent_input(), e["agent_input"]["ego_statuses"].as_array().unwrap());
+        assert_eq!(input.len(), expected_input.len(), "agent_input length");
+        for (st, es) in input.iter().zip(expected_input) {
             for i in 0..3 {
                 // float32 values: equal, or one float32 step apart when the float64 sits on a rounding edge.
                 let ulp = (f(&es["ego_pose"][i]) as f32).abs().max(1e-30) * f32::EPSILON;
@@ -122,7 +124,9 @@ fn scenes_equal_expected() {
             }
         }
         let human = s.future_trajectory(Some(8));
-        for (p, ep) in human.iter().zip(e["trajectories"]["human"]["poses"].as_array().unwrap()) {
+        let expected_human = e["trajectories"]["human"]["poses"].as_array().unwrap();
+        assert_eq!((human.len(), expected_human.len()), (8, 8), "human length");
+        for (p, ep) in human.iter().zip(expected_human) {
             for i in 0..3 {
                 close(p[i], f(&ep[i]), 1e-9, "human");
             }
@@ -188,4 +192,32 @@ fn map_layers_equal_expected_utm() {
     let c = layers.lane_connectors.iter().find(|c| c.id == 30003).unwrap();
     assert_eq!(c.roadblock_connector_id, 40002);
     assert_eq!(c.turn, drivestack_scene::map::TurnType::Left);
+
+    // The lane graph's indexes equal plain scans over the layers, order included.
+    let conn_ids = |keep: &dyn Fn(&drivestack_scene::map::LaneConnector) -> bool| -> Vec<u64> {
+        layers.lane_connectors.iter().filter(|c| keep(c)).map(|c| c.id).collect()
+    };
+    let mut linked = 0;
+    for l in &layers.lanes {
+        assert_eq!(l.outgoing_connectors, conn_ids(&|c| c.from_lane == l.id), "lane {}", l.id);
+        assert_eq!(l.incoming_connectors, conn_ids(&|c| c.to_lane == l.id), "lane {}", l.id);
+        linked += l.outgoing_connectors.len() + l.incoming_connectors.len();
+    }
+    assert!(linked > 0);
+    for r in &layers.roadblock_connectors {
+        assert_eq!(r.lane_connector_ids, conn_ids(&|c| c.roadblock_connector_id == r.id), "rbc {}", r.id);
+    }
+    for b in &layers.roadblocks {
+        let mut members: Vec<_> = layers.lanes.iter().filter(|l| l.roadblock_id == b.id).collect();
+        members.sort_by_key(|l| (l.index, l.id));
+        assert_eq!(b.lane_ids, members.iter().map(|l| l.id).collect::<Vec<_>>(), "roadblock {}", b.id);
+        let rbcs = |keep: &dyn Fn(&drivestack_scene::map::RoadblockConnector) -> bool| -> Vec<u64> {
+            layers.roadblock_connectors.iter().filter(|c| keep(c)).map(|c| c.id).collect()
+        };
+        assert_eq!(b.incoming, rbcs(&|c| c.to_roadblock == b.id), "roadblock {}", b.id);
+        assert_eq!(b.outgoing, rbcs(&|c| c.from_roadblock == b.id), "roadblock {}", b.id);
+    }
+    for s in &layers.stop_lines {
+        assert_eq!(s.lane_connector_ids, conn_ids(&|c| c.stop_line_ids.contains(&s.id)), "stop line {}", s.id);
+    }
 }

@@ -97,6 +97,7 @@ fn metric_caches_equal_expected() {
             }
         }
         let (h, eh) = (ours.human_trajectory.as_ref().unwrap(), exp.human_trajectory.as_ref().unwrap());
+        assert_eq!(h.len(), eh.len(), "{token} human");
         for (p, q) in h.iter().zip(eh) {
             for i in 0..3 {
                 close(p[i], q[i], 1e-8, &w("human"));

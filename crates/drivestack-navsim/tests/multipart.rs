@@ -159,15 +159,14 @@ fn polygon_only_layers_keep_every_part_of_a_multipolygon() {
         ],
     );
     let layers = ProjectedMap::read(&gpkg).unwrap().to_layers("test").unwrap();
-    let ids = |v: Vec<u64>| v;
-    assert_eq!(ids(layers.intersections.iter().map(|a| a.id).collect()), vec![70001, 70001]);
+    assert_eq!(layers.intersections.iter().map(|a| a.id).collect::<Vec<_>>(), vec![70001, 70001]);
     assert!(layers.intersections.iter().all(|a| a.signalized));
-    assert_eq!(ids(layers.carpark_areas.iter().map(|a| a.id).collect()), vec![74001, 74001]);
-    assert_eq!(ids(layers.crosswalks.iter().map(|a| a.id).collect()), vec![72001, 72001]);
-    assert_eq!(ids(layers.walkways.iter().map(|a| a.id).collect()), vec![73001, 73001]);
-    assert_eq!(ids(layers.generic_drivable_areas.iter().map(|a| a.id).collect()), vec![75001, 75001]);
-    assert_eq!(ids(layers.road_segments.iter().map(|a| a.id).collect()), vec![76001, 76001, 76002]);
-    assert_eq!(ids(layers.stop_lines.iter().map(|a| a.id).collect()), vec![71001, 71001]);
+    assert_eq!(layers.carpark_areas.iter().map(|a| a.id).collect::<Vec<_>>(), vec![74001, 74001]);
+    assert_eq!(layers.crosswalks.iter().map(|a| a.id).collect::<Vec<_>>(), vec![72001, 72001]);
+    assert_eq!(layers.walkways.iter().map(|a| a.id).collect::<Vec<_>>(), vec![73001, 73001]);
+    assert_eq!(layers.generic_drivable_areas.iter().map(|a| a.id).collect::<Vec<_>>(), vec![75001, 75001]);
+    assert_eq!(layers.road_segments.iter().map(|a| a.id).collect::<Vec<_>>(), vec![76001, 76001, 76002]);
+    assert_eq!(layers.stop_lines.iter().map(|a| a.id).collect::<Vec<_>>(), vec![71001, 71001]);
 
     // Parts in file order; each part is its own projected rectangle.
     let [a, b, gap] = probes();

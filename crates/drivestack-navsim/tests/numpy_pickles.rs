@@ -64,6 +64,8 @@ fn check_arrays(v: &Value, what: &str) {
     );
     let a = array(v, "empty_boxes");
     assert_eq!((a.shape.clone(), a.is_empty()), (vec![0, 7], true), "{what}");
+    // The decoded data itself is empty (and numeric), not just the shape.
+    assert_eq!(a.to_f64(), Some(Vec::new()), "{what}");
     assert_eq!(f64s(array(v, "f8_be")), &[1.5, -2.0], "{what}");
 
     // numpy scalars decode to plain Python values (float32 widened exactly).

@@ -34,10 +34,15 @@ fn plans_and_scores_equal_expected() {
         let e_scene = json(&format!("expected/scenes/{token}.json"));
         let e_scores = json(&format!("expected/scores/{token}.json"));
         let cache = &caches[token];
+        // A reference missing one of the 8 sample times is an error, not a shorter plan.
+        let mut broken = cache.clone();
+        broken.pdm_reference.retain(|r| (r[0] - 2.0).abs() > 1e-9);
+        let err = pdm_closed_plan(&broken).unwrap_err().to_string();
+        assert!(err.contains("t = 2 s"), "{err}");
         let plans = [
             ("human", human_plan(s)),
             ("constant_velocity", constant_velocity_plan(s)),
-            ("pdm_closed", pdm_closed_plan(cache)),
+            ("pdm_closed", pdm_closed_plan(cache).unwrap()),
         ];
         // The previous token (0.5 s earlier) when it is scored too: two-frame extended comfort.
         let prev_token = s.frames[s.metadata.num_history_frames - 2].token.clone();
@@ -49,6 +54,7 @@ fn plans_and_scores_equal_expected() {
                 .map(|q| [q[0].as_f64().unwrap(), q[1].as_f64().unwrap(), q[2].as_f64().unwrap()])
                 .collect();
             assert_eq!(plan.len(), 8, "{token} {name}");
+            assert_eq!(expected_plan.len(), 8, "{token} {name} expected");
             // Our plans equal navsim's: the constant-velocity one (float32) exactly, the others within 1e-9.
             for (p, q) in plan.iter().zip(&expected_plan) {
                 for i in 0..3 {
@@ -68,7 +74,7 @@ fn plans_and_scores_equal_expected() {
                 p.trajectory = match *name {
                     "human" => human_plan(prev_scene),
                     "constant_velocity" => constant_velocity_plan(prev_scene),
-                    _ => pdm_closed_plan(prev),
+                    _ => pdm_closed_plan(prev).unwrap(),
                 };
                 c.prev = Some(Box::new(p));
             }

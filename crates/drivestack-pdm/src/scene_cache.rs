@@ -292,6 +292,11 @@ pub fn drivable_objects(map: &Map, center: Point2) -> Vec<MapObject> {
     objects
 }
 
+/// Version stamp of what [`MetricCache::from_scene`] (with PDM-Closed) computes: bump it whenever the cache
+/// contents for the same scene and map change, so that incremental cache builders (keyed on their inputs'
+/// hash) rebuild their caches instead of keeping stale ones.
+pub const METRIC_CACHE_VERSION: &str = "drivestack-pdm-metric-cache-1";
+
 impl MetricCache {
     /// Builds the metric cache of `scene` on `map` (see the module doc). The cache's `trajectory` is the human
     /// (expert) future. Errors when the scene has no current frame, fewer than 8 future frames, an empty

@@ -14,7 +14,8 @@ static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory (a name unique to this process and
 /// call, so that threads never share one), fsync, rename. The temporary name never reaches the output.
-pub(crate) fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+/// Public so that other crates writing next to datasets (e.g. metric cache directories) share one implementation.
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path.parent().unwrap_or_else(|| Path::new("."));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);

@@ -112,16 +112,22 @@ impl Dataset {
 
     /// Loads a scene by token.
     pub fn scene(&self, token: &str) -> Result<Scene> {
+        self.scene_and_bytes(token).map(|(scene, _)| scene)
+    }
+
+    /// Loads a scene by token together with its file's bytes (read once), for callers that hash the file.
+    pub fn scene_and_bytes(&self, token: &str) -> Result<(Scene, Vec<u8>)> {
         let path = self.scene_path(token).ok_or_else(|| DatasetError::UnknownScene {
             path: self.dir.join(MANIFEST_FILE),
             token: token.to_string(),
         })?;
-        let scene = parse_scene(&path, &read(&path)?)?;
+        let bytes = read(&path)?;
+        let scene = parse_scene(&path, &bytes)?;
         if scene.token != token {
             let msg = format!("token {:?} differs from the file name {token:?}", scene.token);
             return Err(DatasetError::invalid(path, "scene.token", msg));
         }
-        Ok(scene)
+        Ok((scene, bytes))
     }
 
     /// Streams the scenes of a split (all with `None`), one file at a time, in [`Dataset::scene_tokens`] order.

@@ -93,18 +93,18 @@ fn cache(a: &CacheArgs) -> Result<ExitCode> {
     let n = drivestack_scene::dataset::Dataset::open(&a.dataset)?.len(None);
     let bar = if a.json { indicatif::ProgressBar::hidden() } else { super::score::progress_bar(n as u64, "caching") };
     let t = std::time::Instant::now();
-    let (summary, failures) = cache_dataset(&a.dataset, &a.out, &|| bar.inc(1))?;
+    let summary = cache_dataset(&a.dataset, &a.out, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let secs = t.elapsed().as_secs_f64();
     let rate = if secs > 0.0 { summary.built as f64 / secs } else { 0.0 };
-    for f in &failures {
+    for f in &summary.failures {
         eprintln!("{}: {}", f.token, f.error);
     }
     if a.json {
         println!(
             "{}",
             serde_json::json!({
-                "built": summary.built, "skipped": summary.skipped, "failed": summary.failed,
+                "built": summary.built, "skipped": summary.skipped, "failed": summary.failed(),
                 "seconds": secs, "scenes_per_second": rate,
             })
         );
@@ -114,12 +114,12 @@ fn cache(a: &CacheArgs) -> Result<ExitCode> {
             a.out.display(),
             summary.built,
             summary.skipped,
-            summary.failed,
+            summary.failed(),
             rate
         );
     }
-    if !failures.is_empty() {
-        bail!("{} of {} scenes could not be cached", failures.len(), n);
+    if !summary.failures.is_empty() {
+        bail!("{} of {} scenes could not be cached", summary.failed(), n);
     }
     Ok(ExitCode::SUCCESS)
 }
