@@ -182,9 +182,10 @@ pub fn evaluate(
     let by_scene: Vec<Vec<SceneScore>> = (0..scenes.len())
         .into_par_iter()
         .map(|i| {
-            let prepared = caches[i].as_ref().map_err(Clone::clone).and_then(|c| {
-                PreparedCache::new(c).map(|p| (c, p)).map_err(|e| e.to_string())
-            });
+            let prepared = caches[i]
+                .as_ref()
+                .map_err(Clone::clone)
+                .and_then(|c| PreparedCache::new(c).map(|p| (c, p)).map_err(|e| e.to_string()));
             states
                 .iter()
                 .map(|per_scene| {

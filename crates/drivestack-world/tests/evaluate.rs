@@ -112,10 +112,7 @@ fn evaluation_rows_summary_and_csv_agree() {
     for i in (0..n).filter(|&i| i != 2 && i != 3) {
         assert_eq!(nan_rows.rows[i].v2.as_ref().map(|v| v.epdms), expert.rows[i].v2.as_ref().map(|v| v.epdms));
     }
-    assert_eq!(
-        nan_rows.rows[3].v2.as_ref().map(|v| v.epdms_no_ec),
-        expert.rows[3].v2.as_ref().map(|v| v.epdms_no_ec)
-    );
+    assert_eq!(nan_rows.rows[3].v2.as_ref().map(|v| v.epdms_no_ec), expert.rows[3].v2.as_ref().map(|v| v.epdms_no_ec));
 
     // The summary is the mean of the rows.
     let es = expert.summary();
