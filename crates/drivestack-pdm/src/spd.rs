@@ -197,13 +197,10 @@ mod tests {
         Some(x)
     }
 
-    /// A deterministic SPD matrix `GᵀG + δI` with awkward entries (a tiny LCG, no seeded crate needed).
+    /// A deterministic SPD matrix `GᵀG + δI` with awkward entries (the crate's seeded test generator).
     fn spd<const N: usize>(seed: u64, delta: f64) -> ([[f64; N]; N], [f64; N]) {
-        let mut s = seed;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut r = crate::test_rng::lcg(seed);
+        let mut next = || r() * 2.0 - 1.0;
         let g: Vec<f64> = (0..N * N).map(|_| next()).collect();
         let mut m = [[0.0; N]; N];
         for i in 0..N {

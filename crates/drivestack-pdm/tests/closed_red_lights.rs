@@ -82,7 +82,8 @@ fn stops_before_a_red_connector_ahead() {
     let gap = CONNECTOR.0 - front_bumper_x(&out, 50);
     assert!((0.3..3.0).contains(&gap), "{gap} m before the connector at 5 s");
     // The IDM brakes: no proposal keeps the initial speed for the first second.
-    assert!(out.trajectory[10][1] - out.trajectory[0][1] < 10.0);
+    let first_second = out.trajectory[10][1] - out.trajectory[0][1];
+    assert!(first_second < 9.8, "{first_second} m in the first second from 10 m/s");
 }
 
 #[test]
