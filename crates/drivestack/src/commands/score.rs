@@ -123,6 +123,10 @@ pub fn summary_table(rows: &[(&str, &Summary)]) -> String {
         }
         t += &format!("(EC over the {} scenes with a previous frame.)\n", s.scored_ec);
     }
+    for (name, s) in rows.iter().filter(|(_, s)| s.scored < s.scenes) {
+        t +=
+            &format!("({name}: {} of {} scenes scored; the others are invalid rows of its CSV.)\n", s.scored, s.scenes);
+    }
     t
 }
 
@@ -203,4 +207,45 @@ pub fn bench(args: &BenchScoreArgs) -> Result<ExitCode> {
     let ms: Vec<f64> = times.iter().map(|t| t * 1e3 / SINGLE as f64).collect();
     Measurement::from_values("score_single_human_filter", "ms", &ms).with("official_ms", 60).print(args.json);
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::summary_table;
+    use drivestack_pdm::evaluate::Summary;
+    use drivestack_pdm::two_stage::StageScores;
+
+    fn summary(scenes: usize, scored: usize) -> Summary {
+        let m = StageScores {
+            nc: 1.0,
+            dac: 1.0,
+            ddc: 1.0,
+            tlc: 1.0,
+            ep: 0.5,
+            ttc: 1.0,
+            lk: 1.0,
+            hc: 1.0,
+            ec: 1.0,
+            score: 0.9,
+        };
+        Summary { scenes, scored, means: m, scored_ec: 0, pdms_v1: None, scored_v1: 0 }
+    }
+
+    #[test]
+    fn the_cli_planner_names_are_the_scorer_names() {
+        use clap::ValueEnum;
+        for p in crate::cli::Planner::value_variants() {
+            let name = p.to_possible_value().expect("visible");
+            assert_eq!(name.get_name(), super::baseline(*p).cli_name(), "{p:?}");
+        }
+    }
+
+    #[test]
+    fn the_table_says_when_a_planner_left_scenes_unscored() {
+        let (all, some) = (summary(4, 4), summary(4, 3));
+        let t = summary_table(&[("a", &all), ("b", &some)]);
+        assert!(t.contains("(b: 3 of 4 scenes scored;"), "{t}");
+        assert!(!t.contains("(a:"), "{t}");
+        assert!(t.lines().nth(1).is_some_and(|l| l.starts_with("a ") && l.contains("90.0")), "{t}");
+    }
 }
