@@ -182,12 +182,7 @@ impl Qwen3Vl {
         if past != 0 {
             return Err(ModelError::Input("forward() needs an empty cache; use decode() to extend one".into()));
         }
-        let mask = causal_mask(b, l, 0, padding.as_deref(), &device);
-        let ctx = LayerContext {
-            cos: tensor_from(cos, [b, l, hd], &device).unsqueeze_dim(1),
-            sin: tensor_from(sin, [b, l, hd], &device).unsqueeze_dim(1),
-            mask,
-        };
+        let ctx = prefill_context(cos, sin, [b, l, hd], padding.as_deref(), &device);
         let mut cache = cache;
         if let Some(c) = cache.as_deref_mut() {
             c.rope_deltas = positions.rope_deltas.clone();
@@ -240,6 +235,22 @@ impl Qwen3Vl {
 }
 
 /// The causal (plus key-padding) mask `[B, 1, L, past+L]`, true where attention is not allowed.
+/// The layer context of a prefill from an empty cache: the MRoPE tables `cos`/`sin` (`[B, L, head_dim]`, host)
+/// and the causal mask with `padding`'s keys masked.
+pub(crate) fn prefill_context(
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    [b, l, hd]: [usize; 3],
+    padding: Option<&[Vec<bool>]>,
+    device: &Device,
+) -> LayerContext {
+    LayerContext {
+        cos: tensor_from(cos, [b, l, hd], device).unsqueeze_dim(1),
+        sin: tensor_from(sin, [b, l, hd], device).unsqueeze_dim(1),
+        mask: causal_mask(b, l, 0, padding, device),
+    }
+}
+
 pub(crate) fn causal_mask(
     b: usize,
     l: usize,

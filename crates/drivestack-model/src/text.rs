@@ -302,19 +302,36 @@ impl TextModel {
     /// Runs the layers and the final norm on `h` `[B, L, D]`; returns the final-norm output.
     pub fn forward(
         &self,
+        h: Tensor<3>,
+        ctx: &LayerContext,
+        cache: Option<&mut KvCache>,
+        deepstack: Option<&DeepStackInput>,
+        trace: Option<&mut Trace>,
+    ) -> Tensor<3> {
+        self.forward_attn(h, ctx, cache, deepstack, trace, &[]).0
+    }
+
+    /// [`TextModel::forward`] that also returns the attention probabilities `[B, Hq, L, S]` of the layers in
+    /// `attention_layers`, as `(layer, probabilities)` in layer order (the computation is the same either way).
+    pub fn forward_attn(
+        &self,
         mut h: Tensor<3>,
         ctx: &LayerContext,
         mut cache: Option<&mut KvCache>,
         deepstack: Option<&DeepStackInput>,
         mut trace: Option<&mut Trace>,
-    ) -> Tensor<3> {
+        attention_layers: &[usize],
+    ) -> (Tensor<3>, Vec<(usize, Tensor<4>)>) {
         let l = h.dims()[1];
+        let mut maps = Vec::new();
         for (i, layer) in self.layers.iter().enumerate() {
             if let Some(t) = trace.as_deref_mut() {
                 t.put(format!("text.layer.{i}.in"), &h);
             }
             let slot = cache.as_deref_mut().map(|c| &mut c.layers[i]);
-            h = layer.forward(i, h, ctx, slot, trace.as_deref_mut());
+            let (out, probs) = layer.forward_attn(i, h, ctx, slot, trace.as_deref_mut(), attention_layers.contains(&i));
+            h = out;
+            maps.extend(probs.map(|p| (i, p)));
             if let Some(t) = trace.as_deref_mut() {
                 t.put(format!("text.layer.{i}.out"), &h);
             }
@@ -331,7 +348,7 @@ impl TextModel {
         if let Some(t) = trace {
             t.put("text.final_norm", &out);
         }
-        out
+        (out, maps)
     }
 
     /// Logits `[B, L, V]` from final-norm hidden states.

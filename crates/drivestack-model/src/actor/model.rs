@@ -26,9 +26,9 @@ use super::prompt::{build_prompt, EgoEncoding, EgoState, PromptLayout, PromptSpe
 use crate::checkpoint::random_weights;
 use crate::error::{ModelError, Result};
 use crate::layers::{gelu_erf, tensor_from, Dense};
-use crate::model::{causal_mask, Qwen3Vl};
+use crate::model::{prefill_context, Qwen3Vl};
 use crate::positions::{mrope_tables, rope_index, PositionIds};
-use crate::text::{KvCache, LayerContext};
+use crate::text::{DeepStackInput, KvCache};
 use crate::tokenizer::TextTokenizer;
 use crate::vision::Merger;
 
@@ -170,7 +170,7 @@ pub struct Prepared {
     layout: PromptLayout,
     positions: PositionIds,
     h: Tensor<3>,
-    placed: Vec<Tensor<3>>,
+    deepstack: DeepStackInput,
     camera_embeddings: Tensor<3>,
     bev: Option<Tensor<3>>,
 }
@@ -376,7 +376,7 @@ impl Actor {
         let types = vec![layout.types.clone(); b];
         let grids: Vec<[usize; 3]> = (0..b).flat_map(|_| layout.grids.iter().copied()).collect();
         let positions = rope_index(&types, None, &grids, self.config.vlm.vision.spatial_merge_size)?;
-        Ok(Prepared { layout, positions, h, placed, camera_embeddings: cam, bev })
+        Ok(Prepared { layout, positions, h, deepstack: DeepStackInput { placed }, camera_embeddings: cam, bev })
     }
 
     /// Runs the decoder over prepared inputs; returns final-norm hidden states and the requested attention maps.
@@ -391,33 +391,15 @@ impl Actor {
         let [b, l, _] = p.h.dims();
         let hd = self.config.vlm.text.head_dim;
         let (cos, sin) = mrope_tables(&self.config.vlm.text, &p.positions.ids);
-        let ctx = LayerContext {
-            cos: tensor_from(cos, [b, l, hd], &device).unsqueeze_dim(1),
-            sin: tensor_from(sin, [b, l, hd], &device).unsqueeze_dim(1),
-            mask: causal_mask(b, l, 0, None, &device),
-        };
+        let ctx = prefill_context(cos, sin, [b, l, hd], None, &device);
         if let Some(c) = cache.as_deref_mut() {
             c.rope_deltas = p.positions.rope_deltas.clone();
             c.key_padding = None;
         }
-        let mut h = p.h.clone();
-        let mut maps = Vec::new();
-        for (i, layer) in self.vlm.text.layers.iter().enumerate() {
-            let want = attention_layers.contains(&i);
-            let slot = cache.as_deref_mut().map(|c| &mut c.layers[i]);
-            let (out, probs) = layer.forward_attn(i, h, &ctx, slot, None, want);
-            h = out;
-            if let Some(pr) = probs {
-                maps.push((i, pr.narrow(2, query_rows.start, query_rows.len())));
-            }
-            if let Some(ds) = p.placed.get(i) {
-                h = h + ds.clone();
-            }
-        }
-        if let Some(c) = cache {
-            c.len += l;
-        }
-        (self.vlm.text.norm.forward(h), maps)
+        let (hidden, maps) =
+            self.vlm.text.forward_attn(p.h.clone(), &ctx, cache, Some(&p.deepstack), None, attention_layers);
+        let maps = maps.into_iter().map(|(i, pr)| (i, pr.narrow(2, query_rows.start, query_rows.len()))).collect();
+        (hidden, maps)
     }
 
     /// One forward pass computing what `req` asks for.
