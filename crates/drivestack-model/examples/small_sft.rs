@@ -51,7 +51,7 @@ use std::time::Instant;
 
 use drivestack_model::actor::presets::preset;
 use drivestack_model::actor::{
-    action_cross_entropy, ActionDecoding, Actor, ActorRequest, ChwImage, EgoEncoding, EgoState, Observation,
+    action_cross_entropy, ActionDecoding, Actor, ActorRequest, BatchItem, ChwImage, EgoEncoding, EgoState, Observation,
 };
 use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::Module;
@@ -345,6 +345,19 @@ fn run() -> Result<(), String> {
     // 4. Training.
     let device = cpu_device().autodiff();
     let mut actor = Actor::new(config.clone(), p.special, args.seed, &device).map_err(|e| e.to_string())?;
+    // Samples of equal prompt layout can share a forward pass: group ids by layout.
+    let mut layouts: Vec<(Vec<u8>, usize)> = Vec::new();
+    let mut layout_group = Vec::with_capacity(train.len());
+    for s in &train {
+        let l = actor.layout(tok, &s.obs, Some(&s.target[..TOKENS_PER_TRAJECTORY])).map_err(|e| e.to_string())?;
+        let key = (l.types, l.ego.unwrap_or(usize::MAX));
+        let g = layouts.iter().position(|k| *k == key).unwrap_or_else(|| {
+            layouts.push(key);
+            layouts.len() - 1
+        });
+        layout_group.push(g);
+    }
+    say(format!("{} prompt layouts among the training samples", layouts.len()));
     let mut optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(args.clip))).init();
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x5346_5400);
     let mut order: Vec<usize> = Vec::new();
@@ -361,20 +374,29 @@ fn run() -> Result<(), String> {
         if done {
             break;
         }
-        let mut losses = Vec::with_capacity(args.batch);
+        let mut picked = Vec::with_capacity(args.batch);
         for _ in 0..args.batch {
             if order.is_empty() {
                 order = (0..train.len()).collect();
                 order.shuffle(&mut rng);
                 epoch += 1;
             }
-            let s = &train[order.pop().ok_or("empty order")?];
-            let req = ActorRequest {
-                targets: Some(s.target[..TOKENS_PER_TRAJECTORY].to_vec()),
-                action_logits: true,
-                ..Default::default()
-            };
-            let out = actor.forward(tok, &s.obs, &req).map_err(|e| e.to_string())?;
+            picked.push(order.pop().ok_or("empty order")?);
+        }
+        // One forward pass per group of equal prompt layout (with the embedded ego token: per command-text
+        // length); each group's mean is weighted by its share of the batch.
+        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for &i in &picked {
+            groups.entry(layout_group[i]).or_default().push(i);
+        }
+        let mut losses = Vec::with_capacity(groups.len());
+        for members in groups.values() {
+            let items: Vec<BatchItem> = members
+                .iter()
+                .map(|&i| BatchItem { obs: &train[i].obs, targets: Some(&train[i].target[..TOKENS_PER_TRAJECTORY]) })
+                .collect();
+            let req = ActorRequest { action_logits: true, ..Default::default() };
+            let out = actor.forward_batch(tok, &items, &req).map_err(|e| e.to_string())?;
             let logits = out.action_logits.ok_or("no logits")?;
             let pred = logits
                 .clone()
@@ -383,11 +405,14 @@ fn run() -> Result<(), String> {
                 .convert::<i64>()
                 .try_to_vec::<i64>()
                 .map_err(|e| format!("{e:?}"))?;
-            hit += pred.iter().zip(&s.target).filter(|(a, b)| **a == **b as i64).count();
-            seen += s.target.len();
-            losses.push(action_cross_entropy(logits, std::slice::from_ref(&s.target)));
+            let targets: Vec<Vec<u32>> = members.iter().map(|&i| train[i].target.clone()).collect();
+            let flat: Vec<u32> = targets.iter().flatten().copied().collect();
+            hit += pred.iter().zip(&flat).filter(|(a, b)| **a == **b as i64).count();
+            seen += flat.len();
+            let share = members.len() as f32 / picked.len() as f32;
+            losses.push(action_cross_entropy(logits, &targets).mul_scalar(share));
         }
-        let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).mean();
+        let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).sum();
         loss_sum += loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &actor);
         let progress = match args.steps {

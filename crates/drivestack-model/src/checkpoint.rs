@@ -126,6 +126,42 @@ pub fn random_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
     w
 }
 
+/// A seeded checkpoint for training from scratch, in the usual transformer initialisation (GPT-2's): every
+/// weight matrix and embedding `N(0, 0.02²)`, the projections that write into a residual stream (attention
+/// output, MLP down projection of both the decoder and the vision tower) further scaled by `1/√(2·layers)`,
+/// biases 0, norm weights 1. Unlike [`random_weights`] (O(1) everywhere, so that every component is visible in
+/// a parity test), each block starts close to the identity and the token embedding is not swamped by the blocks'
+/// outputs. Drawn in name order from one ChaCha8 stream.
+pub fn training_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
+    const STD: f32 = 0.02;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut specs = expected_tensors(c);
+    specs.sort_by(|a, b| a.0.cmp(&b.0));
+    let text_residual = STD / (2.0 * c.text.num_hidden_layers.max(1) as f32).sqrt();
+    let vision_residual = STD / (2.0 * c.vision.depth.max(1) as f32).sqrt();
+    let mut w = WeightMap::default();
+    for (name, shape, init) in specs {
+        let n: usize = shape.iter().product();
+        let residual = name.ends_with("o_proj.weight") || name.ends_with("down_proj.weight");
+        let vision_residual_out = name.starts_with("model.visual.blocks.")
+            && (name.ends_with("attn.proj.weight") || name.ends_with("mlp.linear_fc2.weight"));
+        let std = match init {
+            Init::NormWeight => None,
+            Init::Bias => Some(0.0),
+            Init::Linear(_) | Init::Normal(_) if residual => Some(text_residual),
+            Init::Linear(_) | Init::Normal(_) if vision_residual_out => Some(vision_residual),
+            Init::Linear(_) | Init::Normal(_) => Some(STD),
+        };
+        let data: Vec<f32> = match std {
+            None => vec![1.0; n],
+            Some(0.0) => vec![0.0; n],
+            Some(s) => (0..n).map(|_| s * normal(&mut rng)).collect(),
+        };
+        w.insert(&name, HostTensor::new(shape, data));
+    }
+    w
+}
+
 /// Writes `config.json` (v5 dialect) and `model.safetensors` into `dir` (created if needed).
 pub fn save_dir(model: &Qwen3Vl, dir: &Path, dtype: StoreDtype) -> Result<()> {
     let tensors: BTreeMap<String, HostTensor> = model.export().into_iter().collect();

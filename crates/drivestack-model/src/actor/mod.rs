@@ -29,7 +29,7 @@ pub mod prompt;
 
 pub use config::{ActorConfig, BevMode};
 pub use model::{
-    action_cross_entropy, ActionDecoding, Actor, ActorOutput, ActorPrefix, ActorRequest, AttentionMap, ChwImage,
-    Observation,
+    action_cross_entropy, ActionDecoding, Actor, ActorOutput, ActorPrefix, ActorRequest, AttentionMap, BatchItem,
+    ChwImage, Observation,
 };
 pub use prompt::{EgoEncoding, EgoState, PromptLayout, SpecialIds};

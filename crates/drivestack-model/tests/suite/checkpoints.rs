@@ -263,3 +263,44 @@ fn gqa_equals_mha_with_repeated_kv_heads() {
     let err = max_abs_diff("gqa vs mha", &logits(&gqa, &inputs), &logits(&mha, &inputs));
     assert!(err < 1e-4, "{err}");
 }
+
+#[test]
+fn training_weights_follow_the_transformer_initialisation() {
+    use drivestack_model::checkpoint::{expected_tensors, training_weights, Init};
+    let c = Qwen3VlConfig::preset("small").expect("small");
+    let w = training_weights(&c, 3);
+    let specs = expected_tensors(&c);
+    assert_eq!(w.iter().count(), specs.len(), "every tensor of the configuration is there");
+    let std = |t: &HostTensor| (t.data.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / t.data.len() as f64).sqrt();
+    let (layers, depth) = (c.text.num_hidden_layers as f64, c.vision.depth as f64);
+    let mut residual = 0;
+    for (name, shape, init) in &specs {
+        let t = w.get(name, shape).expect("tensor");
+        match init {
+            Init::NormWeight => assert!(t.data.iter().all(|&x| x == 1.0), "{name}: norm weights are 1"),
+            Init::Bias => assert!(t.data.iter().all(|&x| x == 0.0), "{name}: biases are 0"),
+            Init::Linear(_) | Init::Normal(_) => {
+                let text_out = name.ends_with("o_proj.weight") || name.ends_with("down_proj.weight");
+                let vision_out = name.starts_with("model.visual.blocks.")
+                    && (name.ends_with("attn.proj.weight") || name.ends_with("mlp.linear_fc2.weight"));
+                residual += usize::from(text_out || vision_out);
+                let want = if text_out {
+                    0.02 / (2.0 * layers).sqrt()
+                } else if vision_out {
+                    0.02 / (2.0 * depth).sqrt()
+                } else {
+                    0.02
+                };
+                let s = std(t);
+                assert!((s - want).abs() < 0.1 * want, "{name}: std {s}, expected {want}");
+            }
+        }
+    }
+    assert_eq!(residual, 2 * (c.text.num_hidden_layers + c.vision.depth), "two residual projections per block");
+    // Seeded: the same seed gives the same bytes, another seed other values.
+    let embed = "model.language_model.embed_tokens.weight";
+    let shape = [c.text.vocab_size, c.text.hidden_size];
+    let get = |m: &WeightMap| m.get(embed, &shape).expect("embedding").data.clone();
+    assert_eq!(get(&w), get(&training_weights(&c, 3)));
+    assert_ne!(get(&w), get(&training_weights(&c, 4)));
+}

@@ -1,6 +1,7 @@
 //! The model crate's integration tests, in one binary so that burn is linked once (each separate test binary
 //! was about half a gigabyte of debug build and a link of its own).
 
+mod actor_batch;
 mod actor_bev;
 mod actor_forward;
 mod actor_overfit;
