@@ -1,18 +1,22 @@
 //! Supervised fine-tuning of the `small` actor preset on the synthetic world, on the CPU, for a fixed wall-clock
 //! budget; then a held-out evaluation against constant velocity and the expert.
 //!
-//! 1. Generates a small synthetic world (`--logs`, default 8) and splits it by log: training on the train split,
+//! 1. Generates a small synthetic world (`--logs`, default 16) and splits it by log: training on the train split,
 //!    evaluation on the held-out val + test logs.
 //! 2. Fits an action codebook on the training experts (`--scales` × `--codes`, default 16 × 64: a few hundred
-//!    training trajectories give ~1,500 moving segments, too few for the preset's 64 × 256, and fewer classes
-//!    are quicker to learn; 16 × 64 still reconstructs the held-out experts to ~0.1 m ADE). The actor's head is
-//!    sized to the codebook; everything else is the `small` preset (`--ego text` swaps the preset's learned ego
-//!    token for the ego state written as text).
+//!    training trajectories give a few thousand moving segments, too few for the preset's 64 × 256, and fewer
+//!    classes are quicker to learn; 16 × 64 still reconstructs the held-out experts to ~0.06–0.1 m ADE). The
+//!    actor's head is sized to the codebook; everything else is the `small` preset (`--ego text` swaps the
+//!    preset's learned ego token for the ego state written as text).
 //! 3. Renders every used scene once (front photo at the preset's front size, the 4 BEV cameras at the BEV image
 //!    size with their fitted calibrations) and keeps the observations in memory.
-//! 4. Trains with the action cross-entropy (teacher forcing, Adam with per-tensor gradient-norm clipping
-//!    `--clip`, linear warm-up over `--warmup` steps then cosine decay to a tenth of `--lr`) for `--minutes`
-//!    (default 5) or `--steps`, with a progress line every `--log-every` steps.
+//! 4. Trains with the action cross-entropy (teacher forcing, Adam with ε `--adam-eps` and per-tensor
+//!    gradient-norm clipping `--clip`, linear warm-up over `--warmup` steps then cosine decay to a tenth of
+//!    `--lr`) for `--minutes` (default 5) or `--steps`, with a progress line every `--log-every` steps. Each batch
+//!    is split over `--workers` threads (default: one per core), each with its own replica of the actor and
+//!    autodiff graph; their gradients are summed (the same numbers as one thread: the losses of a
+//!    `--workers 1` and a `--workers 2` run agree to every printed digit). Within a thread, samples of equal
+//!    prompt layout share one batched forward pass ([`Actor::forward_batch`]).
 //! 5. Greedy-decodes every held-out scene, decodes the tokens through the codebook and reports ADE / FDE to the
 //!    expert, EPDMS (drivestack-pdm's evaluation with the actor as a planner), next to constant velocity, an
 //!    ego-state nearest-neighbour planner (what the ego state alone tells), the
@@ -25,26 +29,40 @@
 //!
 //! `cargo run --release -p drivestack-model --example small_sft -- --minutes 5`
 //!
-//! Findings (seed 7, 8 logs of 40 s: 408 training scenes from 6 logs, held-out scenes from the 2 others; two
-//! shared CPU cores; rows are ADE m / FDE m / EPDMS on the held-out scenes):
+//! Findings (seed 7, two CPU cores; rows are ADE m / FDE m / EPDMS on the held-out scenes, every second scene of
+//! the held-out logs). 16 logs of 40 s: 816 training scenes from 12 logs, 136 held-out scenes from 4 others;
+//! there constant velocity scores 1.007 / 2.421 / 0.702, the ego-state 5-NN 0.499 / 1.283 / 0.777, the
+//! unconditioned prior 3.60 / 5.90 / 0.716, the codebook oracle 0.063 / 0.097 / 0.794 and the expert 0.794:
 //!
-//! | run | steps | actor | constant velocity | ego-state 5-NN |
-//! |---|---|---|---|---|
-//! | ego embedding, `--steps 330` (≈ 5 min), 68 scenes | 330 | 1.66 / 3.03 / 0.726 | 1.48 / 3.58 / 0.692 | 1.46 / 2.85 / 0.783 |
-//! | same, ego token moved to the end of the prompt (tried, not kept) | 330 | 2.22 / 4.42 / 0.699 | same | same |
-//! | ego embedding, `--lr 2e-3`, 5 min | ≈ 375 | 2.05 / 3.50 / 0.643 | same | same |
-//! | ego embedding, `--minutes 10 --eval-stride 1`, 136 scenes | 739 | 1.51 / 3.03 / 0.637 | 1.46 / 3.55 / 0.695 | 1.36 / 2.69 / 0.789 |
-//! | text ego (`--ego text --steps 330`, same recipe), 68 scenes | 330 | 2.12 / 3.67 / 0.673 | 1.48 / 3.58 / 0.692 | 1.46 / 2.85 / 0.783 |
-//! | text ego, no warm-up (previous session), 68 scenes | 287 | 2.75 / 5.19 / 0.751 | 1.48 / 3.58 / 0.692 | — |
+//! | run (16 logs) | steps | actor |
+//! |---|---|---|
+//! | default, `--minutes 5` (alone on the machine; 0.44 s per step) | 683 | **0.613 / 1.198 / 0.724** |
+//! | default (`--lr 2e-3 --adam-eps 1e-8`, 2 workers), `--steps 650` | 650 | 0.641 / 1.302 / 0.742 |
+//! | `--lr 1e-3 --adam-eps 1e-8 --steps 650` | 650 | 0.643 / 1.509 / 0.733 |
+//! | `--lr 1e-3 --adam-eps 1e-8 --steps 330` | 330 | 0.830 / 1.509 / 0.719 |
+//! | `--lr 2e-3 --adam-eps 1e-5 --steps 330` | 330 | 0.933 / 1.753 / 0.701 |
+//! | `--lr 1e-3 --adam-eps 1e-5 --steps 330` | 330 | 0.994 / 1.941 / 0.698 |
 //!
-//! So: with the same recipe and steps the embedded ego token beats the text form (ADE 1.66 against 2.12 m;
-//! hence the preset's default); warm-up + cosine decay + clipping keep lr 1e-3 stable. The actor beats constant
-//! velocity on FDE after ~4.5 and 10 minutes; on ADE it trails by 0.18 m after ~4.5 minutes and by 0.05 m
-//! after 10; its EPDMS is above constant velocity in one run and below in the other (single runs on the
-//! held-out scenes of two logs: the noise is of the size of the differences). It does not yet reach the ego-state nearest-neighbour row, which shows
-//! that the ego state alone is enough for ADE 1.36 / EPDMS 0.79: the actor underfits, it is not short of
-//! information. At 0.8 s per step of 4 samples, a quarter of the step is burn's direct convolution path for
-//! the backbone's narrow (≤ 16-channel) layers.
+//! 8 logs (408 training scenes, 68 held-out; constant velocity 1.477 / 3.584 / 0.692, 5-NN 1.461 / 2.850 /
+//! 0.783), `--lr 1e-3 --adam-eps 1e-5 --steps 330`:
+//!
+//! | run (8 logs) | actor |
+//! |---|---|
+//! | the usual transformer initialisation ([`Actor::new`] now) | 1.309 / 2.368 / 0.719 |
+//! | the O(1) test checkpoint with the embedding rescaled (before) | 1.66 / 3.03 / 0.726 |
+//! | the same, ego state as text (`--ego text`) | 2.12 / 3.67 / 0.673 |
+//! | the same, ego token moved to the end of the prompt (tried, not kept) | 2.22 / 4.42 / 0.699 |
+//!
+//! So: three things made the actor learn in minutes. The initialisation (std 0.02, residual projections scaled
+//! down: each block starts near the identity) cut ADE after 330 steps from 1.66 to 1.31 m; Adam's ε of 1e-8
+//! (burn's default is 1e-5, large next to the gradients of a 0.02-scale network) from 0.99 to 0.83 m; and the
+//! two data-parallel workers (0.43 against 0.58 s per step of 4 samples on two idle cores: one thread leaves
+//! the second core mostly idle at these sizes) give ~680 steps in 5 minutes where the earlier runs made ~375.
+//! After 5 minutes the actor beats constant velocity on every number (ADE 0.61 against 1.01 m, FDE 1.20
+//! against 2.42 m, EPDMS 0.724 against 0.702; 0.742 in the 650-step run: EPDMS moves ±0.01 between runs of
+//! nearly equal length) and the unconditioned prior on EPDMS; the ego-state nearest-neighbour planner is
+//! still ahead (ADE 0.50 m, EPDMS 0.777), so longer training still pays. Batches of 8 cost the same per sample
+//! as batches of 4 (0.83 against 0.43 s per step); 4 workers on 2 cores are slower than 2 (0.54 s per step).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -55,7 +73,7 @@ use drivestack_model::actor::{
 };
 use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::Module;
-use drivestack_model::burn::optim::{AdamConfig, GradientsParams};
+use drivestack_model::burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
 use drivestack_model::cpu_device;
 use drivestack_pdm::cache::MetricCache;
 use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, ScenePlanner, SceneSet};
@@ -82,6 +100,9 @@ struct Args {
     lr: f64,
     warmup: usize,
     clip: f32,
+    adam_eps: f32,
+    /// Data-parallel training threads; 0 = one per available core (at most one per sample).
+    workers: usize,
     log_every: usize,
     scales: usize,
     codes: usize,
@@ -96,13 +117,15 @@ impl Default for Args {
         Args {
             minutes: 5.0,
             steps: None,
-            logs: 8,
+            logs: 16,
             log_duration_s: 40.0,
             seed: 7,
             batch: 4,
-            lr: 1e-3,
+            lr: 2e-3,
             warmup: 20,
             clip: 1.0,
+            adam_eps: 1e-8,
+            workers: 0,
             log_every: 10,
             scales: 16,
             codes: 64,
@@ -114,7 +137,7 @@ impl Default for Args {
 }
 
 const USAGE: &str = "small_sft [--minutes M] [--steps N] [--logs N] [--log-duration S] [--seed S] [--batch B] \
-[--lr LR] [--warmup N] [--clip C] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
+[--lr LR] [--warmup N] [--clip C] [--adam-eps E] [--workers N] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args::default();
@@ -135,6 +158,8 @@ fn parse_args() -> Result<Args, String> {
             "--lr" => a.lr = value.parse().map_err(|e| bad(&e))?,
             "--warmup" => a.warmup = value.parse().map_err(|e| bad(&e))?,
             "--clip" => a.clip = value.parse().map_err(|e| bad(&e))?,
+            "--adam-eps" => a.adam_eps = value.parse().map_err(|e| bad(&e))?,
+            "--workers" => a.workers = value.parse().map_err(|e| bad(&e))?,
             "--log-every" => a.log_every = value.parse().map_err(|e| bad(&e))?,
             "--scales" => a.scales = value.parse().map_err(|e| bad(&e))?,
             "--codes" => a.codes = value.parse().map_err(|e| bad(&e))?,
@@ -153,8 +178,14 @@ fn parse_args() -> Result<Args, String> {
     if a.logs < 3 || a.batch == 0 || a.log_every == 0 || a.train_stride == 0 || a.eval_stride == 0 {
         return Err(format!("needs --logs >= 3 and positive --batch, --log-every and strides\n{USAGE}"));
     }
-    if !(a.minutes.is_finite() && a.minutes >= 0.0 && a.lr.is_finite() && a.lr > 0.0 && a.clip > 0.0) {
-        return Err(format!("--minutes must be >= 0, --lr and --clip > 0\n{USAGE}"));
+    if !(a.minutes.is_finite()
+        && a.minutes >= 0.0
+        && a.lr.is_finite()
+        && a.lr > 0.0
+        && a.clip > 0.0
+        && a.adam_eps > 0.0)
+    {
+        return Err(format!("--minutes must be >= 0, --lr, --clip and --adam-eps > 0\n{USAGE}"));
     }
     Ok(a)
 }
@@ -277,6 +308,57 @@ fn learning_rate(args: &Args, step: usize, progress: f64) -> f64 {
     args.lr * warm * cosine
 }
 
+/// What one data-parallel worker returns for its share of a batch.
+struct WorkerStep {
+    /// Its loss contribution (its samples' mean cross-entropy times their share of the batch).
+    loss: f64,
+    /// Teacher-forced hits and targets seen.
+    hit: usize,
+    seen: usize,
+    /// The gradients of its contribution.
+    grads: GradientsParams,
+}
+
+/// Forward and backward over `chunk` (indices into `train`) on one replica of the actor: one forward pass per
+/// group of equal prompt layout (with the embedded ego token: per command-text length), each group's mean
+/// weighted by its share of the whole batch of `total` samples, so that the workers' gradients sum to the
+/// gradient of the batch mean.
+fn worker_step(
+    actor: &Actor,
+    tok: &drivestack_model::tokenizer::TextTokenizer,
+    train: &[Sample],
+    layout_group: &[usize],
+    chunk: &[usize],
+    total: usize,
+) -> Result<WorkerStep, String> {
+    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for &i in chunk {
+        groups.entry(layout_group[i]).or_default().push(i);
+    }
+    let (mut hit, mut seen) = (0, 0);
+    let mut losses = Vec::with_capacity(groups.len());
+    for members in groups.values() {
+        let items: Vec<BatchItem> = members
+            .iter()
+            .map(|&i| BatchItem { obs: &train[i].obs, targets: Some(&train[i].target[..TOKENS_PER_TRAJECTORY]) })
+            .collect();
+        let req = ActorRequest { action_logits: true, ..Default::default() };
+        let out = actor.forward_batch(tok, &items, &req).map_err(|e| e.to_string())?;
+        let logits = out.action_logits.ok_or("no logits")?;
+        let pred =
+            logits.clone().argmax(2).into_data().convert::<i64>().try_to_vec::<i64>().map_err(|e| format!("{e:?}"))?;
+        let targets: Vec<Vec<u32>> = members.iter().map(|&i| train[i].target.clone()).collect();
+        let flat: Vec<u32> = targets.iter().flatten().copied().collect();
+        hit += pred.iter().zip(&flat).filter(|(a, b)| **a == **b as i64).count();
+        seen += flat.len();
+        let share = members.len() as f32 / total as f32;
+        losses.push(action_cross_entropy(logits, &targets).mul_scalar(share));
+    }
+    let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).sum();
+    let value = loss.clone().into_scalar::<f32>() as f64;
+    Ok(WorkerStep { loss: value, hit, seen, grads: GradientsParams::from_grads(loss.backward(), actor) })
+}
+
 fn main() {
     if let Err(e) = run() {
         eprintln!("small_sft: {e}");
@@ -358,7 +440,13 @@ fn run() -> Result<(), String> {
         layout_group.push(g);
     }
     say(format!("{} prompt layouts among the training samples", layouts.len()));
-    let mut optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(args.clip))).init();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let workers = if args.workers == 0 { cores } else { args.workers }.clamp(1, args.batch);
+    say(format!("{workers} data-parallel training threads"));
+    let mut optim = AdamConfig::new()
+        .with_epsilon(args.adam_eps)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(args.clip)))
+        .init();
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x5346_5400);
     let mut order: Vec<usize> = Vec::new();
     let budget = args.minutes * 60.0;
@@ -383,38 +471,30 @@ fn run() -> Result<(), String> {
             }
             picked.push(order.pop().ok_or("empty order")?);
         }
-        // One forward pass per group of equal prompt layout (with the embedded ego token: per command-text
-        // length); each group's mean is weighted by its share of the batch.
-        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
-        for &i in &picked {
-            groups.entry(layout_group[i]).or_default().push(i);
-        }
-        let mut losses = Vec::with_capacity(groups.len());
-        for members in groups.values() {
-            let items: Vec<BatchItem> = members
+        // Data parallel: the batch is split over `--workers` threads, each with its own copy of the actor (its
+        // own autodiff graph); their gradients are summed before the optimizer step.
+        let chunks: Vec<&[usize]> = picked.chunks(picked.len().div_ceil(workers)).collect();
+        let results: Vec<Result<WorkerStep, String>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = chunks
                 .iter()
-                .map(|&i| BatchItem { obs: &train[i].obs, targets: Some(&train[i].target[..TOKENS_PER_TRAJECTORY]) })
+                .map(|chunk| {
+                    let replica = actor.clone().fork(&device);
+                    let (train, layout_group) = (&train, &layout_group);
+                    let total = picked.len();
+                    scope.spawn(move || worker_step(&replica, tok, train, layout_group, chunk, total))
+                })
                 .collect();
-            let req = ActorRequest { action_logits: true, ..Default::default() };
-            let out = actor.forward_batch(tok, &items, &req).map_err(|e| e.to_string())?;
-            let logits = out.action_logits.ok_or("no logits")?;
-            let pred = logits
-                .clone()
-                .argmax(2)
-                .into_data()
-                .convert::<i64>()
-                .try_to_vec::<i64>()
-                .map_err(|e| format!("{e:?}"))?;
-            let targets: Vec<Vec<u32>> = members.iter().map(|&i| train[i].target.clone()).collect();
-            let flat: Vec<u32> = targets.iter().flatten().copied().collect();
-            hit += pred.iter().zip(&flat).filter(|(a, b)| **a == **b as i64).count();
-            seen += flat.len();
-            let share = members.len() as f32 / picked.len() as f32;
-            losses.push(action_cross_entropy(logits, &targets).mul_scalar(share));
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("a training thread panicked".into()))).collect()
+        });
+        let mut accumulator = GradientsAccumulator::new();
+        for r in results {
+            let r = r?;
+            loss_sum += r.loss;
+            hit += r.hit;
+            seen += r.seen;
+            accumulator.accumulate(&actor, r.grads);
         }
-        let loss = drivestack_model::burn::tensor::Tensor::cat(losses, 0).sum();
-        loss_sum += loss.clone().into_scalar::<f32>() as f64;
-        let grads = GradientsParams::from_grads(loss.backward(), &actor);
+        let grads = accumulator.grads();
         let progress = match args.steps {
             Some(n) => step as f64 / n.max(1) as f64,
             None => train_start.elapsed().as_secs_f64() / budget.max(1e-9),

@@ -142,7 +142,8 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
             let mut small = from_scratch(vlm, bev, 512, 64, 256, (256, 128), cams)?;
             // A from-scratch decoder learns the ego state from one embedded token much sooner than from digit
             // tokens (the trained tokenizer splits `5.3` into three): after the same 330 SFT steps of the
-            // `small_sft` example, held-out ADE 1.66 m against 2.12 m with the text form.
+            // `small_sft` example (8 logs, the earlier O(1) initialisation), held-out ADE 1.66 m against 2.12 m with
+            // the text form.
             small.config.ego = EgoEncoding::Embedding;
             Ok(small)
         }
