@@ -14,7 +14,7 @@
 //!    gradient-norm clipping `--clip`, linear warm-up over `--warmup` steps then cosine decay to a tenth of
 //!    `--lr`) for `--minutes` (default 5) or `--steps`, with a progress line every `--log-every` steps. Each batch
 //!    is split over `--workers` threads (default: one per core), each with its own replica of the actor and
-//!    autodiff graph; their gradients are summed (the same numbers as one thread: the losses of a
+//!    autodiff graph; their gradients are summed (mathematically the batch's gradient; the losses of a
 //!    `--workers 1` and a `--workers 2` run agree to every printed digit). Within a thread, samples of equal
 //!    prompt layout share one batched forward pass ([`Actor::forward_batch`]).
 //! 5. Greedy-decodes every held-out scene, decodes the tokens through the codebook and reports ADE / FDE to the
@@ -56,7 +56,7 @@
 //! So: three things made the actor learn in minutes. The initialisation (std 0.02, residual projections scaled
 //! down: each block starts near the identity) cut ADE after 330 steps from 1.66 to 1.31 m; Adam's ε of 1e-8
 //! (burn's default is 1e-5, large next to the gradients of a 0.02-scale network) from 0.99 to 0.83 m; and the
-//! two data-parallel workers (0.43 against 0.58 s per step of 4 samples on two idle cores: one thread leaves
+//! two data-parallel workers (0.44 against 0.58 s per step of 4 samples on two idle cores: one thread leaves
 //! the second core mostly idle at these sizes) give ~680 steps in 5 minutes where the earlier runs made ~375.
 //! After 5 minutes the actor beats constant velocity on every number (ADE 0.61 against 1.01 m, FDE 1.20
 //! against 2.42 m, EPDMS 0.724 against 0.702; 0.742 in the 650-step run: EPDMS moves ±0.01 between runs of
@@ -182,10 +182,12 @@ fn parse_args() -> Result<Args, String> {
         && a.minutes >= 0.0
         && a.lr.is_finite()
         && a.lr > 0.0
+        && a.clip.is_finite()
         && a.clip > 0.0
+        && a.adam_eps.is_finite()
         && a.adam_eps > 0.0)
     {
-        return Err(format!("--minutes must be >= 0, --lr, --clip and --adam-eps > 0\n{USAGE}"));
+        return Err(format!("--minutes must be >= 0, --lr, --clip and --adam-eps finite and > 0\n{USAGE}"));
     }
     Ok(a)
 }
@@ -306,6 +308,20 @@ fn learning_rate(args: &Args, step: usize, progress: f64) -> f64 {
     let floor = 0.1;
     let cosine = floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress.clamp(0.0, 1.0)).cos());
     args.lr * warm * cosine
+}
+
+/// `items` cut into `n` consecutive chunks whose sizes differ by at most one (no empty chunk when `n <= len`).
+fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
+    let n = n.clamp(1, items.len().max(1));
+    let (base, extra) = (items.len() / n, items.len() % n);
+    let mut out = Vec::with_capacity(n);
+    let mut at = 0;
+    for k in 0..n {
+        let len = base + usize::from(k < extra);
+        out.push(&items[at..at + len]);
+        at += len;
+    }
+    out
 }
 
 /// What one data-parallel worker returns for its share of a batch.
@@ -473,7 +489,7 @@ fn run() -> Result<(), String> {
         }
         // Data parallel: the batch is split over `--workers` threads, each with its own copy of the actor (its
         // own autodiff graph); their gradients are summed before the optimizer step.
-        let chunks: Vec<&[usize]> = picked.chunks(picked.len().div_ceil(workers)).collect();
+        let chunks = balanced_chunks(&picked, workers);
         let results: Vec<Result<WorkerStep, String>> = std::thread::scope(|scope| {
             let handles: Vec<_> = chunks
                 .iter()

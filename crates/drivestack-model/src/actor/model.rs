@@ -140,7 +140,8 @@ pub struct ActorOutput {
     pub attention: Vec<AttentionMap>,
     /// `[B, N_cam, D]`.
     pub camera_embeddings: Option<Tensor<3>>,
-    /// The BEV map `[1, H*W, C]` (feed it as the next frame's [`PreviousBev`]); `None` without BEV.
+    /// The BEV maps `[N, H*W, C]`, one per observation (`N` = 1 for [`Actor::forward`]; item `k` of a batch is
+    /// `narrow(0, k, 1)`): feed it as that observation's next frame's [`PreviousBev`]. `None` without BEV.
     pub bev: Option<Tensor<3>>,
 }
 
@@ -206,6 +207,14 @@ fn splice(base: Tensor<3>, mut parts: Vec<(Range<usize>, Tensor<3>)>) -> Tensor<
         pieces.push(base.narrow(1, at, l - at));
     }
     Tensor::cat(pieces, 1)
+}
+
+/// An error about batch item `k`, saying which.
+fn in_item(k: usize, e: ModelError) -> ModelError {
+    match e {
+        ModelError::Input(m) => ModelError::Input(format!("batch item {k}: {m}")),
+        other => ModelError::Input(format!("batch item {k}: {other}")),
+    }
 }
 
 /// Normalises CHW bytes to `[-1, 1]` floats.
@@ -304,9 +313,14 @@ impl Actor {
         let Some(enc) = &self.bev else { return Ok(None) };
         let bc = &self.config.bev;
         let (w, h) = (bc.image_size.0 as usize, bc.image_size.1 as usize);
-        for o in obs {
+        for (k, o) in obs.iter().enumerate() {
             if o.bev_images.len() != bc.cameras || o.bev_images.iter().any(|i| (i.width, i.height) != (w, h)) {
-                return Err(ModelError::Input(format!("the BEV encoder needs {} images of {w}x{h}", bc.cameras)));
+                let got: Vec<String> = o.bev_images.iter().map(|i| format!("{}x{}", i.width, i.height)).collect();
+                return Err(ModelError::Input(format!(
+                    "observation {k}: the BEV encoder needs {} images of {w}x{h}, got [{}]",
+                    bc.cameras,
+                    got.join(", ")
+                )));
             }
         }
         let Some(first) = obs.first() else { return Err(ModelError::Input("no observation to encode".into())) };
@@ -372,12 +386,16 @@ impl Actor {
     pub fn prepare_batch(&self, tok: &TextTokenizer, items: &[BatchItem<'_>], req: &ActorRequest) -> Result<Prepared> {
         let device = self.device();
         let Some(first) = items.first() else { return Err(ModelError::Input("an empty batch".into())) };
-        let layout = self.layout(tok, first.obs, first.targets)?;
+        let layout = self.layout(tok, first.obs, first.targets).map_err(|e| in_item(0, e))?;
         let mut ids = Vec::new();
         // Which item each batch row belongs to.
         let mut row_item = Vec::new();
         for (k, it) in items.iter().enumerate() {
-            let lay = if k == 0 { layout.clone() } else { self.layout(tok, it.obs, it.targets)? };
+            let lay = if k == 0 {
+                layout.clone()
+            } else {
+                self.layout(tok, it.obs, it.targets).map_err(|e| in_item(k, e))?
+            };
             let same = lay.types == layout.types
                 && lay.camera == layout.camera
                 && lay.bev == layout.bev
@@ -385,8 +403,9 @@ impl Actor {
                 && lay.tail == layout.tail;
             if !same {
                 return Err(ModelError::Input(format!(
-                    "batch item {k} has another prompt layout than item 0 ({} against {} tokens, or a different \
-                     command length / teacher forcing): batch only samples of equal layout",
+                    "batch item {k} has another prompt layout than item 0 ({} against {} tokens, or the same length \
+                     with the image or ego tokens elsewhere): the command text, the ego state written as text or \
+                     teacher forcing (targets or none) differ; batch only samples of equal layout",
                     lay.ids.len(),
                     layout.ids.len()
                 )));
@@ -482,9 +501,10 @@ impl Actor {
     }
 
     /// One forward pass over a batch of samples of equal prompt layout ([`Actor::prepare_batch`]; `req.targets`
-    /// is not read, each item carries its own): row `i` of every output is item `i` (two rows for an item with a
-    /// rasterized front image). Training on a batch this way costs one pass of each encoder and of the decoder
-    /// instead of one per sample.
+    /// is not read, each item carries its own). The logits, hidden states, attention maps and camera embeddings
+    /// have one row per item in order, two for an item with a rasterized front image; the BEV maps have one row
+    /// per item; the layout's ids are item 0's. The decoder and the vision tower run once for the batch, the BEV
+    /// encoder too when the items share their calibrations and have no previous BEV (else once per item).
     pub fn forward_batch(
         &self,
         tok: &TextTokenizer,
@@ -647,9 +667,18 @@ pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) {
 }
 
 /// Mean cross-entropy of the action logits `[B, T, V]` against `targets[b][t]` (the 2S ids and the end id).
+///
+/// # Panics
+/// When `targets` is not `B` rows of `T` ids (a paired item has two logit rows, so it needs its targets twice).
 pub fn action_cross_entropy(logits: Tensor<3>, targets: &[Vec<u32>]) -> Tensor<1> {
     let device = logits.device();
     let [b, t, _] = logits.dims();
+    assert!(
+        targets.len() == b && targets.iter().all(|r| r.len() == t),
+        "action_cross_entropy: logits have {b} rows of {t} positions, targets {} rows of {:?} ids",
+        targets.len(),
+        targets.iter().map(Vec::len).collect::<Vec<_>>()
+    );
     let flat: Vec<i64> = targets.iter().flat_map(|r| r.iter().map(|&x| x as i64)).collect();
     let idx = burn::tensor::Tensor::<3, burn::tensor::Int>::from_data(TensorData::new(flat, [b, t, 1]), &device);
     let logp = activation::log_softmax(logits, 2);

@@ -112,32 +112,56 @@ fn mixed_layouts_and_empty_batches_are_refused() {
     let lb = actor.layout(tok, &b, None).expect("layout").ids.len();
     assert_ne!(la, lb, "\"follow the route\" tokenizes to another length than \"go straight\"");
     let items = [BatchItem { obs: &a, targets: None }, BatchItem { obs: &b, targets: None }];
-    assert!(actor.forward_batch(tok, &items, &ActorRequest::default()).is_err());
+    let err = actor.forward_batch(tok, &items, &ActorRequest::default()).err().expect("refused");
+    assert!(err.to_string().contains(&format!("({lb} against {la} tokens")), "{err}");
+    // A bad item is named.
+    let short = [v.scale_id(0)];
+    let items = [BatchItem { obs: &a, targets: Some(&t) }, BatchItem { obs: &a, targets: Some(&short) }];
+    let err = actor.forward_batch(tok, &items, &ActorRequest::default()).err().expect("refused");
+    assert!(err.to_string().contains("batch item 1: an action tail has 1 ids"), "{err}");
     let err = actor.forward_batch(tok, &[], &ActorRequest::default()).err().expect("refused");
     assert!(err.to_string().contains("empty batch"), "{err}");
 }
 
 #[test]
 fn batch_with_paired_item_and_previous_bev_matches_single_passes() {
-    let p = preset("tiny").expect("tiny");
-    let tok = p.tokenizer.as_ref().expect("tokenizer");
-    let actor = Actor::new(p.config.clone(), p.special, 6, &cpu_device()).expect("actor");
-    let a = synthetic_observation(&p.config, 1, true);
-    let mut b = synthetic_observation(&p.config, 2, false);
-    // A previous BEV makes the encoder run per sample.
-    let prev = actor.encode_bev(&synthetic_observation(&p.config, 7, false)).expect("bev").expect("some");
-    b.previous_bev = Some(PreviousBev { bev: prev, motion: Pose2::new(1.5, 0.0, 0.05) });
-    let items = [BatchItem { obs: &a, targets: None }, BatchItem { obs: &b, targets: None }];
-    let req = ActorRequest { action_logits: true, ..Default::default() };
-    let out = actor.forward_batch(tok, &items, &req).expect("batch");
-    let logits = out.action_logits.expect("logits");
-    assert_eq!(logits.dims()[0], 3, "the paired item gives two rows");
-    let one_a = host(actor.forward(tok, &a, &req).expect("a").action_logits.expect("logits"));
-    let one_b = host(actor.forward(tok, &b, &req).expect("b").action_logits.expect("logits"));
-    let d = max_abs_diff(&host(logits.clone().narrow(0, 0, 2)), &one_a);
-    assert!(d < 1e-4, "paired rows differ by {d}");
-    let d = max_abs_diff(&host(logits.narrow(0, 2, 1)), &one_b);
-    assert!(d < 1e-4, "row with a previous BEV differs by {d}");
+    for ego in [EgoEncoding::Text, EgoEncoding::Embedding] {
+        let mut p = preset("tiny").expect("tiny");
+        p.config.ego = ego;
+        let tok = p.tokenizer.as_ref().expect("tokenizer");
+        let actor = Actor::new(p.config.clone(), p.special, 6, &cpu_device()).expect("actor");
+        let a = synthetic_observation(&p.config, 1, true);
+        let mut b = synthetic_observation(&p.config, 2, false);
+        let mut c = synthetic_observation(&p.config, 3, true);
+        if ego == EgoEncoding::Embedding {
+            // Each item's ego embedding must reach its own rows (both rows of a paired item).
+            b.ego.speed = 2.5;
+            c.ego.speed = 14.0;
+            c.ego.acceleration = [1.0, -0.5];
+        }
+        // A previous BEV makes the encoder run per sample.
+        let prev = actor.encode_bev(&synthetic_observation(&p.config, 7, false)).expect("bev").expect("some");
+        b.previous_bev = Some(PreviousBev { bev: prev, motion: Pose2::new(1.5, 0.0, 0.05) });
+        let items = [
+            BatchItem { obs: &a, targets: None },
+            BatchItem { obs: &b, targets: None },
+            BatchItem { obs: &c, targets: None },
+        ];
+        let req = ActorRequest { action_logits: true, camera_embeddings: true, ..Default::default() };
+        let out = actor.forward_batch(tok, &items, &req).expect("batch");
+        let logits = out.action_logits.expect("logits");
+        assert_eq!(logits.dims()[0], 5, "two paired items and one single: five rows");
+        assert_eq!(out.camera_embeddings.expect("cam").dims()[0], 5);
+        assert_eq!(out.bev.expect("bev").dims()[0], 3, "one BEV map per item");
+        let mut row = 0;
+        for (k, o) in [&a, &b, &c].into_iter().enumerate() {
+            let one = host(actor.forward(tok, o, &req).expect("single").action_logits.expect("logits"));
+            let rows = if o.raster_front.is_some() { 2 } else { 1 };
+            let d = max_abs_diff(&host(logits.clone().narrow(0, row, rows)), &one);
+            assert!(d < 1e-4, "{ego:?}: item {k}'s rows differ from its single pass by {d}");
+            row += rows;
+        }
+    }
 }
 
 #[test]
@@ -170,4 +194,44 @@ fn batched_loss_gradients_reach_every_item() {
     let scale = sum.iter().map(|x| x.abs()).fold(0.0, f32::max);
     let d = max_abs_diff(&batched, &sum);
     assert!(scale > 0.0 && d < 1e-3 * scale, "batched embedding gradient differs by {d} (scale {scale})");
+}
+
+#[test]
+fn gradients_of_forked_replicas_sum_to_the_batch_gradient() {
+    use drivestack_model::burn::module::Module;
+    use drivestack_model::burn::optim::{GradientsAccumulator, GradientsParams};
+    // What data-parallel training relies on: replicas made by `clone().fork()` keep the parameter ids, so their
+    // gradients (each of its half of the batch mean) accumulate into the gradient of the whole batch.
+    let mut p = preset("tiny").expect("tiny");
+    p.config.ego = EgoEncoding::Embedding;
+    let tok = p.tokenizer.as_ref().expect("tokenizer");
+    let device = cpu_device().autodiff();
+    let actor = Actor::new(p.config.clone(), p.special, 9, &device).expect("actor");
+    let v = p.config.vocab;
+    let obs: Vec<_> = (0..4).map(|k| synthetic_observation(&p.config, 20 + k, false)).collect();
+    let tails: Vec<Vec<u32>> = (0..4).map(|k| targets(v.scales, v.codes, k, v)).collect();
+    let full: Vec<Vec<u32>> = tails.iter().map(|t| t.iter().copied().chain([v.end_id]).collect()).collect();
+    let req = ActorRequest { action_logits: true, ..Default::default() };
+    let loss_of = |model: &Actor, range: std::ops::Range<usize>, share: f32| {
+        let items: Vec<BatchItem> =
+            range.clone().map(|k| BatchItem { obs: &obs[k], targets: Some(tails[k].as_slice()) }).collect();
+        let out = model.forward_batch(tok, &items, &req).expect("forward");
+        action_cross_entropy(out.action_logits.expect("logits"), &full[range]).mul_scalar(share)
+    };
+    let whole = GradientsParams::from_grads(loss_of(&actor, 0..4, 1.0).backward(), &actor);
+    let mut acc = GradientsAccumulator::new();
+    for range in [0..2, 2..4] {
+        let replica = actor.clone().fork(&device);
+        let g = GradientsParams::from_grads(loss_of(&replica, range, 0.5).backward(), &replica);
+        acc.accumulate(&actor, g);
+    }
+    let summed = acc.grads();
+    let ego = actor.ego_embed.as_ref().expect("ego embedding");
+    for (name, id) in [("embedding", actor.vlm.text.embed_tokens.id), ("ego fc1", ego.fc1.weight.id)] {
+        let a = host(whole.get::<2>(id).expect("whole gradient"));
+        let b = host(summed.get::<2>(id).expect("accumulated gradient"));
+        let scale = a.iter().map(|x| x.abs()).fold(0.0, f32::max);
+        let d = max_abs_diff(&a, &b);
+        assert!(scale > 0.0 && d < 1e-3 * scale, "{name}: accumulated gradient differs by {d} (scale {scale})");
+    }
 }
