@@ -605,13 +605,17 @@ impl Actor {
                 Some(Allowed::Scales(r) | Allowed::Codes(r)) => r,
                 other => unreachable!("tail step {step} of {TOKENS_PER_TRAJECTORY} allows {other:?}"),
             };
-            let host: Vec<f32> =
-                logits.clone().into_data().try_to_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
-            let v = host.len() / b;
+            // Only the allowed slice is read back (64–256 of the ~150k ids at the paper preset).
+            let width = (allowed.end - allowed.start) as usize;
+            let host: Vec<f32> = logits
+                .clone()
+                .narrow(1, allowed.start as usize, width)
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| ModelError::Input(format!("{e:?}")))?;
             let mut next = Vec::with_capacity(b);
             for (row, picked) in out.iter_mut().enumerate() {
-                let r = &host[row * v..(row + 1) * v];
-                let span = &r[allowed.start as usize..allowed.end as usize];
+                let span = &host[row * width..(row + 1) * width];
                 let k = match (&mut rng, decoding) {
                     (Some(rng), ActionDecoding::Sample { temperature, .. }) => sample(span, temperature, rng),
                     _ => crate::generate::argmax(span) as usize,

@@ -8,6 +8,7 @@ mod actor_overfit;
 mod actor_presets;
 mod actor_projection;
 mod actor_sampler;
+mod actor_sca;
 mod actor_scene;
 mod bench_small;
 mod checkpoints;

@@ -5,11 +5,11 @@
 //! are bilinearly sampled at anchor + offset, weighted, and averaged over the cameras that see the pillar.
 
 use burn::module::Module;
-use burn::tensor::{activation, Device, Tensor, TensorData};
+use burn::tensor::{activation, IndexingUpdateOp, Int, Tensor, TensorData};
 use drivestack_scene::Camera;
 
 use super::super::init::Init;
-use super::sampler::{bilinear_sample, grouped_maps};
+use super::sampler::bilinear_sample;
 use crate::layers::Dense;
 
 /// Where the pillars land in the cameras: normalised image coordinates and visibility, host-side constants.
@@ -49,6 +49,15 @@ impl PillarProjection {
             }
         }
         PillarProjection { cameras: cameras.len(), queries: points.len(), anchors, uv, visible }
+    }
+
+    /// The `(camera, query)` pairs where the camera sees at least one of the query's anchors, camera-major.
+    pub fn visible_pairs(&self) -> Vec<(usize, usize)> {
+        let (q, a) = (self.queries, self.anchors);
+        (0..self.cameras)
+            .flat_map(|c| (0..q).map(move |qi| (c, qi)))
+            .filter(|&(c, qi)| (0..a).any(|ai| self.visible[(c * q + qi) * a + ai]))
+            .collect()
     }
 
     /// Per query, how many cameras see at least one of its anchors.
@@ -95,6 +104,11 @@ impl SpatialCrossAttention {
 
     /// `query` `[B, Q, C]` (with the positional encoding added), `residual` `[B, Q, C]`, `feats[l]` the level-`l`
     /// maps `[B * cams, C, H_l, W_l]` (camera-major within a sample); returns `residual + output`.
+    ///
+    /// Only the (camera, query) pairs where the camera sees at least one of the query's anchors are sampled — the
+    /// rebatching of BEVFormer's `SpatialCrossAttention` (`queries_rebatch`): every other pair's points would be
+    /// masked to zero anyway. Each pair's sum over heads, levels and points is added into its query's row and the
+    /// row divided by the number of cameras that see the pillar.
     pub fn forward(
         &self,
         query: Tensor<3>,
@@ -106,78 +120,71 @@ impl SpatialCrossAttention {
         let [b, q, c] = query.dims();
         let (nh, nl, np) = (self.heads, self.levels, self.points);
         let dh = c / nh;
-        let ncam = proj.cameras;
-        let na = proj.anchors;
+        let (ncam, na) = (proj.cameras, proj.anchors);
         let per_anchor = np / na;
-        let offsets = self.sampling_offsets.forward(query.clone()).reshape([b, 1, q, nh, nl, np, 2]);
+        let pairs = proj.visible_pairs();
+        let m = pairs.len();
+        if m == 0 {
+            // No camera sees any pillar: the attention adds nothing (the projection of a zero sum).
+            return residual + self.output_proj.forward(Tensor::zeros([b, q, c], &device));
+        }
+        let pair_query = Tensor::<1, Int>::from_data(
+            TensorData::new(pairs.iter().map(|&(_, qi)| qi as i64).collect::<Vec<_>>(), [m]),
+            &device,
+        );
+        let offsets =
+            self.sampling_offsets.forward(query.clone()).select(1, pair_query.clone()).reshape([b, m, nh, nl, np, 2]);
         let weights = activation::softmax(self.attention_weights.forward(query).reshape([b, q, nh, nl * np]), 3)
-            .reshape([b, 1, q, nh, nl, np]);
-        // Visibility of each point's anchor, [1, cams, Q, 1, P].
-        let vis: Vec<f32> = (0..ncam * q * np)
-            .map(|k| {
-                let (cq, p) = (k / np, k % np);
-                if proj.visible[cq * na + p / per_anchor] {
-                    1.0
-                } else {
-                    0.0
-                }
+            .select(1, pair_query.clone())
+            .reshape([b, m, nh, nl, np]);
+        // Per pair and point: the anchor's visibility and its projection (normalised image coordinates).
+        let (mut vis, mut ru, mut rv) =
+            (Vec::with_capacity(m * np), Vec::with_capacity(m * np), Vec::with_capacity(m * np));
+        for &(cam, qi) in &pairs {
+            for p in 0..np {
+                let k = (cam * q + qi) * na + p / per_anchor;
+                vis.push(if proj.visible[k] { 1.0f32 } else { 0.0 });
+                ru.push(proj.uv[k][0]);
+                rv.push(proj.uv[k][1]);
+            }
+        }
+        let vis = Tensor::<4>::from_data(TensorData::new(vis, [1, m, 1, np]), &device);
+        let ru = Tensor::<4>::from_data(TensorData::new(ru, [1, m, 1, np]), &device);
+        let rv = Tensor::<4>::from_data(TensorData::new(rv, [1, m, 1, np]), &device);
+        // Point (sample, pair, head, point) reads the value map of (sample, the pair's camera, head).
+        let maps: Vec<i64> = (0..b)
+            .flat_map(|bi| {
+                pairs.iter().flat_map(move |&(cam, _)| {
+                    (0..nh).flat_map(move |h| std::iter::repeat_n(((bi * ncam + cam) * nh + h) as i64, np))
+                })
             })
             .collect();
-        let vis = Tensor::<5>::from_data(TensorData::new(vis, [1, ncam, q, 1, np]), &device);
-        // The map each point reads does not depend on the level: one index tensor for all of them.
-        let maps = grouped_maps(b * ncam, q, nh, np, &device);
-        let mut total: Option<Tensor<5>> = None;
+        let n = maps.len();
+        let maps = Tensor::<1, Int>::from_data(TensorData::new(maps, [n]), &device);
+        let mut total: Option<Tensor<4>> = None;
         for (l, feat) in feats.iter().enumerate() {
             let [bc, _, hl, wl] = feat.dims();
             // Values per (sample, camera, head): a table of [B*cams*heads*H*W, dh].
             let value = self.value_proj.forward(feat.clone().reshape([bc, c, hl * wl]).swap_dims(1, 2));
             let table = value.reshape([bc, hl * wl, nh, dh]).swap_dims(1, 2).reshape([bc * nh * hl * wl, dh]);
-            let (x, y) = self.locations(&offsets, l, proj, [b, q, hl, wl], &device);
-            let sampled = bilinear_sample(table, hl, wl, &maps, x, y).reshape([b, ncam, q, nh, np, dh]);
-            let w = weights.clone().narrow(4, l, 1).reshape([b, 1, q, nh, np]) * vis.clone();
-            let level = (sampled * w.unsqueeze_dim::<6>(5)).sum_dim(4).reshape([b, ncam, q, nh, dh]);
+            let off = offsets.clone().narrow(3, l, 1).reshape([b, m, nh, np, 2]);
+            let ox = off.clone().narrow(4, 0, 1).reshape([b, m, nh, np]);
+            let oy = off.narrow(4, 1, 1).reshape([b, m, nh, np]);
+            let x = (ru.clone().mul_scalar(wl as f32) + ox).reshape([n]);
+            let y = (rv.clone().mul_scalar(hl as f32) + oy).reshape([n]);
+            let sampled = bilinear_sample(table, hl, wl, &maps, x, y).reshape([b, m, nh, np, dh]);
+            let w = weights.clone().narrow(3, l, 1).reshape([b, m, nh, np]) * vis.clone();
+            let level = (sampled * w.unsqueeze_dim::<5>(4)).sum_dim(3).reshape([b, m, nh, dh]);
             total = Some(match total {
                 Some(t) => t + level,
                 None => level,
             });
         }
-        let total = total.expect("at least one feature level");
-        let counts: Vec<f32> = proj.hit_counts().iter().map(|&n| 1.0 / n.max(1) as f32).collect();
+        let per_pair = total.expect("at least one feature level").reshape([b, m, c]);
+        let summed =
+            Tensor::<3>::zeros([b, q, c], &device).select_assign(1, pair_query, per_pair, IndexingUpdateOp::Add);
+        let counts: Vec<f32> = proj.hit_counts().iter().map(|&k| 1.0 / k.max(1) as f32).collect();
         let inv = Tensor::<3>::from_data(TensorData::new(counts, [1, q, 1]), &device);
-        let out = total.sum_dim(1).reshape([b, q, c]) * inv;
-        residual + self.output_proj.forward(out)
-    }
-
-    /// Pixel coordinates on level `l` of every sampling point (`[B, cams, Q, heads, P]` flattened; the map each
-    /// reads is [`grouped_maps`]`(B * cams, Q, heads, P)`).
-    fn locations(
-        &self,
-        offsets: &Tensor<7>,
-        l: usize,
-        proj: &PillarProjection,
-        [b, q, hl, wl]: [usize; 4],
-        device: &Device,
-    ) -> (Tensor<1>, Tensor<1>) {
-        let (nh, np) = (self.heads, self.points);
-        let (ncam, na) = (proj.cameras, proj.anchors);
-        let per_anchor = np / na;
-        let mut rx = Vec::with_capacity(ncam * q * np);
-        let mut ry = Vec::with_capacity(ncam * q * np);
-        for cq in 0..ncam * q {
-            for p in 0..np {
-                let [u, v] = proj.uv[cq * na + p / per_anchor];
-                rx.push(u * wl as f32);
-                ry.push(v * hl as f32);
-            }
-        }
-        let rx = Tensor::<5>::from_data(TensorData::new(rx, [1, ncam, q, 1, np]), device);
-        let ry = Tensor::<5>::from_data(TensorData::new(ry, [1, ncam, q, 1, np]), device);
-        let off = offsets.clone().narrow(4, l, 1).reshape([b, 1, q, nh, np, 2]);
-        let ox = off.clone().narrow(5, 0, 1).reshape([b, 1, q, nh, np]);
-        let oy = off.narrow(5, 1, 1).reshape([b, 1, q, nh, np]);
-        let n = b * ncam * q * nh * np;
-        let x = (rx + ox).reshape([n]);
-        let y = (ry + oy).reshape([n]);
-        (x, y)
+        residual + self.output_proj.forward(summed * inv)
     }
 }
