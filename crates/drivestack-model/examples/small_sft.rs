@@ -36,8 +36,11 @@
 //!
 //! | run (16 logs) | steps | actor |
 //! |---|---|---|
-//! | default, `--minutes 5` (alone on the machine; 0.44 s per step) | 683 | **0.613 / 1.198 / 0.724** |
+//! | default, `--minutes 5` (alone on the machine; 0.40 s per step) | 758 | **0.512 / 1.095 / 0.751** |
+//! | the same before the cross-attention rebatching (0.44 s per step) | 683 | 0.613 / 1.198 / 0.724 |
+//! | default, `--steps 1300` (≈ 10 min, before the rebatching) | 1300 | 0.538 / 1.175 / 0.738 |
 //! | default (`--lr 2e-3 --adam-eps 1e-8`, 2 workers), `--steps 650` | 650 | 0.641 / 1.302 / 0.742 |
+//! | default, ego state as text (`--ego text --steps 650`) | 650 | 1.021 / 2.369 / 0.710 |
 //! | `--lr 1e-3 --adam-eps 1e-8 --steps 650` | 650 | 0.643 / 1.509 / 0.733 |
 //! | `--lr 1e-3 --adam-eps 1e-8 --steps 330` | 330 | 0.830 / 1.509 / 0.719 |
 //! | `--lr 2e-3 --adam-eps 1e-5 --steps 330` | 330 | 0.933 / 1.753 / 0.701 |
@@ -57,12 +60,13 @@
 //! down: each block starts near the identity) cut ADE after 330 steps from 1.66 to 1.31 m; Adam's ε of 1e-8
 //! (burn's default is 1e-5, large next to the gradients of a 0.02-scale network) from 0.99 to 0.83 m; and the
 //! two data-parallel workers (0.44 against 0.58 s per step of 4 samples on two idle cores: one thread leaves
-//! the second core mostly idle at these sizes) give ~680 steps in 5 minutes where the earlier runs made ~375.
-//! After 5 minutes the actor beats constant velocity on every number (ADE 0.61 against 1.01 m, FDE 1.20
-//! against 2.42 m, EPDMS 0.724 against 0.702; 0.742 in the 650-step run: EPDMS moves ±0.01 between runs of
-//! nearly equal length) and the unconditioned prior on EPDMS; the ego-state nearest-neighbour planner is
-//! still ahead (ADE 0.50 m, EPDMS 0.777), so longer training still pays. Batches of 8 cost the same per sample
-//! as batches of 4 (0.83 against 0.43 s per step); 4 workers on 2 cores are slower than 2 (0.54 s per step).
+//! the second core mostly idle at these sizes) and the spatial cross-attention sampling only the pairs a camera
+//! sees give ~760 steps in 5 minutes where the earlier runs made ~375. After 5 minutes the actor beats constant
+//! velocity on every number (ADE 0.51 against 1.01 m, FDE 1.10 against 2.42 m, EPDMS 0.751 against 0.702;
+//! EPDMS moves by ±0.015 between runs of similar length) and the unconditioned prior on EPDMS, and beats the
+//! ego-state nearest-neighbour planner on FDE; that planner is still ahead on EPDMS (0.777) and level on ADE
+//! (0.50 m). Batches of 8 cost the same per sample as batches of 4 (0.83 against 0.43 s per step, before the
+//! rebatching); 4 workers on 2 cores are slower than 2 (0.54 s per step).
 
 use std::collections::BTreeMap;
 use std::time::Instant;

@@ -141,9 +141,9 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
             let cams = vec![CameraName::L0, CameraName::F0, CameraName::R0, CameraName::B0];
             let mut small = from_scratch(vlm, bev, 512, 64, 256, (256, 128), cams)?;
             // A from-scratch decoder learns the ego state from one embedded token much sooner than from digit
-            // tokens (the trained tokenizer splits `5.3` into three): after the same 330 SFT steps of the
-            // `small_sft` example (8 logs, the earlier O(1) initialisation), held-out ADE 1.66 m against 2.12 m with
-            // the text form.
+            // tokens (the trained tokenizer splits `5.3` into three): after the same 650 SFT steps of the
+            // `small_sft` example's default recipe, held-out ADE / FDE 0.64 / 1.30 m against 1.02 / 2.37 m with the
+            // text form (EPDMS 0.742 against 0.710).
             small.config.ego = EgoEncoding::Embedding;
             Ok(small)
         }
