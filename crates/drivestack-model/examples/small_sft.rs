@@ -39,6 +39,7 @@
 //! | default, `--minutes 5` (alone on the machine; 0.40 s per step) | 758 | **0.512 / 1.095 / 0.751** |
 //! | the same before the cross-attention rebatching (0.44 s per step) | 683 | 0.613 / 1.198 / 0.724 |
 //! | default, `--steps 1300` (≈ 10 min, before the rebatching) | 1300 | 0.538 / 1.175 / 0.738 |
+//! | another world: `--seed 11 --steps 760` (CV 1.164 / 2.844 / 0.733, 5-NN 0.777 / 1.841 / 0.855, prior 0.799, expert 0.946) | 760 | 0.972 / 1.970 / 0.850 |
 //! | default (`--lr 2e-3 --adam-eps 1e-8`, 2 workers), `--steps 650` | 650 | 0.641 / 1.302 / 0.742 |
 //! | default, ego state as text (`--ego text --steps 650`) | 650 | 1.021 / 2.369 / 0.710 |
 //! | `--lr 1e-3 --adam-eps 1e-8 --steps 650` | 650 | 0.643 / 1.509 / 0.733 |
