@@ -22,6 +22,9 @@
 //!    ego-state nearest-neighbour planner (what the ego state alone tells), the
 //!    unconditioned training prior (each position's most frequent id), the codebook oracle (the expert's own
 //!    tokens decoded) and the expert, plus the greedy token accuracy.
+//! 6. With `--out DIR`, before the evaluation: saves the trained actor to `DIR/actor` ([`Actor::save_dir_with`],
+//!    with its tokenizer; read it with [`Actor::load_dir`]) and the codebook to `DIR/codebook`
+//!    (`drivestack_tokenizer::save`), then reads the actor back and checks that it gives the same logits.
 //!
 //! Determinism: the world, the codebook, the renders, the initial weights and the sample order are functions
 //! of `--seed`; a run stopped by `--steps` is reproducible, a run stopped by `--minutes` trains for as many
@@ -36,8 +39,11 @@
 //!
 //! | run (16 logs) | steps | actor |
 //! |---|---|---|
-//! | default, `--minutes 5` (alone on the machine; 0.40 s per step) | 758 | **0.512 / 1.095 / 0.751** |
+//! | default, `--minutes 5` (alone on the machine; 0.39 s per step) | 776 | **0.584 / 1.346 / 0.719** |
+//! | rows below: the head was a separate parameter that started as the embedding (a tied preset's head drifted) | | |
+//! | the same, `--minutes 5` | 758 | 0.512 / 1.095 / 0.751 |
 //! | the same before the cross-attention rebatching (0.44 s per step) | 683 | 0.613 / 1.198 / 0.724 |
+//! | (tried) an untied head of its own, drawn N(0, 0.02²), `--minutes 5` | 770 | 0.845 / 1.875 / 0.703 |
 //! | default, `--steps 1300` (≈ 10 min, before the rebatching) | 1300 | 0.538 / 1.175 / 0.738 |
 //! | another world: `--seed 11 --steps 760` (CV 1.164 / 2.844 / 0.733, 5-NN 0.777 / 1.841 / 0.855, prior 0.799, expert 0.946) | 760 | 0.972 / 1.970 / 0.850 |
 //! | default (`--lr 2e-3 --adam-eps 1e-8`, 2 workers), `--steps 650` | 650 | 0.641 / 1.302 / 0.742 |
@@ -62,11 +68,11 @@
 //! (burn's default is 1e-5, large next to the gradients of a 0.02-scale network) from 0.99 to 0.83 m; and the
 //! two data-parallel workers (0.44 against 0.58 s per step of 4 samples on two idle cores: one thread leaves
 //! the second core mostly idle at these sizes) and the spatial cross-attention sampling only the pairs a camera
-//! sees give ~760 steps in 5 minutes where the earlier runs made ~375. After 5 minutes the actor beats constant
-//! velocity on every number (ADE 0.51 against 1.01 m, FDE 1.10 against 2.42 m, EPDMS 0.751 against 0.702;
-//! EPDMS moves by ±0.015 between runs of similar length) and the unconditioned prior on EPDMS, and beats the
-//! ego-state nearest-neighbour planner on FDE; that planner is still ahead on EPDMS (0.777) and level on ADE
-//! (0.50 m). Batches of 8 cost the same per sample as batches of 4 (0.83 against 0.43 s per step, before the
+//! sees give ~770 steps in 5 minutes where the earlier runs made ~375. After 5 minutes the actor beats constant
+//! velocity on every number (ADE 0.58 against 1.01 m, FDE 1.35 against 2.42 m, EPDMS 0.719 against 0.702; across
+//! the runs of this recipe ADE 0.51–0.64 m, EPDMS 0.719–0.751: single runs on 136 scenes) and is level with the
+//! unconditioned prior's EPDMS (0.716) at its worst; the ego-state nearest-neighbour planner is still ahead on
+//! ADE (0.50 m) and EPDMS (0.777). Batches of 8 cost the same per sample as batches of 4 (0.83 against 0.43 s per step, before the
 //! rebatching); 4 workers on 2 cores are slower than 2 (0.54 s per step).
 
 use std::collections::BTreeMap;
@@ -115,6 +121,8 @@ struct Args {
     eval_stride: usize,
     /// `None`: the preset's encoding.
     ego: Option<EgoEncoding>,
+    /// Where to save the trained actor and its codebook (`None`: not saved).
+    out: Option<std::path::PathBuf>,
 }
 
 impl Default for Args {
@@ -137,12 +145,13 @@ impl Default for Args {
             train_stride: 1,
             eval_stride: 2,
             ego: None,
+            out: None,
         }
     }
 }
 
 const USAGE: &str = "small_sft [--minutes M] [--steps N] [--logs N] [--log-duration S] [--seed S] [--batch B] \
-[--lr LR] [--warmup N] [--clip C] [--adam-eps E] [--workers N] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding]";
+[--lr LR] [--warmup N] [--clip C] [--adam-eps E] [--workers N] [--log-every N] [--scales N] [--codes K] [--train-stride N] [--eval-stride N] [--ego text|embedding] [--out DIR]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args::default();
@@ -170,6 +179,7 @@ fn parse_args() -> Result<Args, String> {
             "--codes" => a.codes = value.parse().map_err(|e| bad(&e))?,
             "--train-stride" => a.train_stride = value.parse().map_err(|e| bad(&e))?,
             "--eval-stride" => a.eval_stride = value.parse().map_err(|e| bad(&e))?,
+            "--out" => a.out = Some(value.into()),
             "--ego" => {
                 a.ego = match value.as_str() {
                     "text" => Some(EgoEncoding::Text),
@@ -542,8 +552,43 @@ fn run() -> Result<(), String> {
         (step * args.batch) as f64 / train.len() as f64
     ));
 
-    // 5. Held-out evaluation.
     let inference = actor.valid();
+    if let Some(out) = &args.out {
+        // The trained actor (with its trained tokenizer) and the codebook that turns its tokens into trajectories;
+        // the actor is read back and checked against the one in memory before the evaluation starts.
+        let actor_dir = out.join("actor");
+        inference.save_dir_with(&actor_dir, Some(tok)).map_err(|e| e.to_string())?;
+        let stored = drivestack_tokenizer::StoredCodebook {
+            codebook: codebook.clone(),
+            vocabulary: vocab,
+            fit: Some(drivestack_tokenizer::storage::FitInfo {
+                config: fit_cfg.clone(),
+                report: report.clone(),
+                split: Some("train".into()),
+                data: Some(format!("small_sft synthetic world: seed {}, {} logs", args.seed, args.logs)),
+            }),
+        };
+        drivestack_tokenizer::save(out.join("codebook"), &stored).map_err(|e| e.to_string())?;
+        let back = Actor::load_dir(&actor_dir, &cpu_device()).map_err(|e| e.to_string())?;
+        let probe = &eval[0];
+        let req = ActorRequest { action_logits: true, ..Default::default() };
+        let a = inference.forward(tok, &probe.obs, &req).map_err(|e| e.to_string())?.action_logits;
+        let b = back.forward(tok, &probe.obs, &req).map_err(|e| e.to_string())?.action_logits;
+        let same = match (a, b) {
+            (Some(a), Some(b)) => a.into_data() == b.into_data(),
+            _ => false,
+        };
+        if !same {
+            return Err(format!("{}: the saved actor does not reproduce the trained one", actor_dir.display()));
+        }
+        say(format!(
+            "saved the actor to {} and the codebook to {}",
+            actor_dir.display(),
+            out.join("codebook").display()
+        ));
+    }
+
+    // 5. Held-out evaluation.
     let mut plans = BTreeMap::new();
     let mut oracle = BTreeMap::new();
     let (mut tok_hit, mut first_scale_hit) = (0usize, 0usize);

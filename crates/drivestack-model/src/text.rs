@@ -250,8 +250,9 @@ pub struct TextModel {
     pub layers: Vec<DecoderLayer>,
     /// Final RMSNorm.
     pub norm: RmsNorm,
-    /// Output head `[D, V]` (transposed; for tied checkpoints a transposed copy of `embed_tokens`).
-    pub lm_head: Param<Tensor<2>>,
+    /// Output head `[D, V]` (transposed), for untied checkpoints. A tied decoder has none: its head is
+    /// `embed_tokens` itself, so training updates one shared matrix as in Hugging Face.
+    pub lm_head: Option<Param<Tensor<2>>>,
     /// Whether the head is tied to the embedding (then it is not written on save).
     pub tied: bool,
 }
@@ -261,16 +262,14 @@ impl TextModel {
     pub fn load(w: &WeightMap, c: &TextConfig, tied: bool, device: &Device) -> Result<Self> {
         let (v, d) = (c.vocab_size, c.hidden_size);
         let embed = w.tensor("model.language_model.embed_tokens.weight", [v, d], device)?;
-        let lm_head = if tied { embed.clone().transpose() } else { w.matrix_t("lm_head.weight", v, d, device)? };
-        // Materialise the transpose once so the head matmul reads a contiguous matrix.
-        let lm_head = Tensor::from_data(lm_head.into_data(), device);
+        let lm_head = if tied { None } else { Some(Param::from_tensor(w.matrix_t("lm_head.weight", v, d, device)?)) };
         let layers =
             (0..c.num_hidden_layers).map(|i| DecoderLayer::load(w, c, i, device)).collect::<Result<Vec<_>>>()?;
         Ok(TextModel {
             embed_tokens: Param::from_tensor(embed),
             layers,
             norm: RmsNorm::load(w, "model.language_model.norm", d, c.rms_norm_eps, device)?,
-            lm_head: Param::from_tensor(lm_head),
+            lm_head,
             tied,
         })
     }
@@ -282,8 +281,8 @@ impl TextModel {
             l.export(i, out);
         }
         self.norm.export("model.language_model.norm", out);
-        if !self.tied {
-            let h = HostTensor::from_tensor(self.lm_head.val());
+        if let Some(head) = &self.lm_head {
+            let h = HostTensor::from_tensor(head.val());
             let (d, v) = (h.shape[0], h.shape[1]);
             out.push(("lm_head.weight".into(), HostTensor::new(vec![v, d], crate::weights::transpose(&h.data, d, v))));
         }
@@ -353,6 +352,13 @@ impl TextModel {
 
     /// Logits `[B, L, V]` from final-norm hidden states.
     pub fn head(&self, h: Tensor<3>) -> Tensor<3> {
-        burn::tensor::module::linear(h, self.lm_head.val(), None)
+        match &self.lm_head {
+            Some(head) => burn::tensor::module::linear(h, head.val(), None),
+            None => {
+                let [b, l, d] = h.dims();
+                let v = self.embed_tokens.dims()[0];
+                h.reshape([b * l, d]).matmul(self.embed_tokens.val().transpose()).reshape([b, l, v])
+            }
+        }
     }
 }

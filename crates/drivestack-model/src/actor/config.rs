@@ -3,13 +3,14 @@
 
 use drivestack_scene::CameraName;
 use drivestack_tokenizer::vocab::Vocabulary;
+use serde::{Deserialize, Serialize};
 
 use super::bev::BevConfig;
 use super::prompt::EgoEncoding;
 use crate::config::Qwen3VlConfig;
 
 /// Where BEV information enters the decoder.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum BevMode {
     /// No BEV branch: camera tokens (and their DeepStack) only.
     NoBev,

@@ -20,6 +20,7 @@
 
 pub mod bench;
 pub mod bev;
+pub mod checkpoint;
 pub mod config;
 pub mod init;
 pub mod model;

@@ -661,12 +661,13 @@ pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) {
     let var = host.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / host.len().max(1) as f64;
     let mut init = Init::new(seed, &device);
     let rows = init.gaussian([new - v, d], var.sqrt() as f32);
-    let head_cols =
-        if vlm.text.tied { rows.clone().transpose() } else { init.gaussian([d, new - v], 1.0 / (d as f32).sqrt()) };
+    if let Some(head) = &vlm.text.lm_head {
+        let cols = init.gaussian([d, new - v], 1.0 / (d as f32).sqrt());
+        let head = Tensor::cat(vec![head.val(), cols], 1);
+        vlm.text.lm_head = Some(Param::from_tensor(Tensor::from_data(head.into_data(), &device)));
+    }
     let embed = Tensor::cat(vec![embed, rows], 0);
-    let head = Tensor::cat(vec![vlm.text.lm_head.val(), head_cols], 1);
     vlm.text.embed_tokens = Param::from_tensor(Tensor::from_data(embed.into_data(), &device));
-    vlm.text.lm_head = Param::from_tensor(Tensor::from_data(head.into_data(), &device));
     vlm.config.text.vocab_size = new;
 }
 

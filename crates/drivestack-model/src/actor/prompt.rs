@@ -11,6 +11,7 @@ use std::ops::Range;
 
 use drivestack_scene::{DrivingCommand, Pose2, Scene};
 use drivestack_tokenizer::vocab::Vocabulary;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelError, Result};
 use crate::positions::{IMAGE, TEXT};
@@ -32,7 +33,7 @@ pub const SPECIAL_TOKENS: [&str; 8] = [
 ];
 
 /// How the ego state enters the sequence.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum EgoEncoding {
     /// As text: speed, acceleration and the 4-frame pose history with one decimal (the default: it needs no new
     /// parameters, so a pretrained checkpoint reads it from the first step).
@@ -93,7 +94,7 @@ impl EgoState {
 pub const EGO_FEATURES: usize = 3 + 3 * HISTORY_FRAMES;
 
 /// Ids of the markers in the model's vocabulary.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SpecialIds {
     /// `<|im_start|>`.
     pub im_start: u32,

@@ -3,6 +3,7 @@
 
 mod actor_batch;
 mod actor_bev;
+mod actor_checkpoint;
 mod actor_forward;
 mod actor_overfit;
 mod actor_presets;

@@ -6,11 +6,12 @@ use burn::module::{Module, Param};
 use burn::tensor::module::{conv2d, interpolate, max_pool2d};
 use burn::tensor::ops::{ConvOptions, InterpolateMode, InterpolateOptions, MaxPoolOptions};
 use burn::tensor::{activation, Tensor};
+use serde::{Deserialize, Serialize};
 
 use super::super::init::Init;
 
 /// Backbone and neck hyper-parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BackboneConfig {
     /// Bottleneck blocks per stage (`[3, 4, 6, 3]` is ResNet-50).
     pub blocks: Vec<usize>,

@@ -5,6 +5,7 @@
 use burn::module::{Module, Param};
 use burn::tensor::{activation, Device, Int, Tensor, TensorData};
 use drivestack_scene::{Camera, Pose2};
+use serde::{Deserialize, Serialize};
 
 use super::super::init::Init;
 use super::backbone::{Backbone, BackboneConfig};
@@ -14,7 +15,7 @@ use crate::error::{ModelError, Result};
 use crate::layers::{Dense, LayerNorm};
 
 /// BEV encoder hyper-parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BevConfig {
     /// Backbone and neck (its `fpn_width` is the BEV width `C`).
     pub backbone: BackboneConfig,
