@@ -40,12 +40,13 @@
 //! | run (16 logs) | steps | actor |
 //! |---|---|---|
 //! | default, `--minutes 5` (alone on the machine; 0.39 s per step) | 776 | **0.584 / 1.346 / 0.719** |
-//! | rows below: the head was a separate parameter that started as the embedding (a tied preset's head drifted) | | |
-//! | the same, `--minutes 5` | 758 | 0.512 / 1.095 / 0.751 |
-//! | the same before the cross-attention rebatching (0.44 s per step) | 683 | 0.613 / 1.198 / 0.724 |
+//! | another world: `--seed 11 --steps 760` (CV 1.164 / 2.844 / 0.733, 5-NN 0.777 / 1.841 / 0.855, prior 0.799, expert 0.946) | 760 | 1.022 / 2.042 / 0.871 |
 //! | (tried) an untied head of its own, drawn N(0, 0.02²), `--minutes 5` | 770 | 0.845 / 1.875 / 0.703 |
+//! | rows below: the tied head was still a separate parameter that started as the embedding and drifted | | |
+//! | default, `--minutes 5` | 758 | 0.512 / 1.095 / 0.751 |
+//! | default, `--seed 11 --steps 760` | 760 | 0.972 / 1.970 / 0.850 |
+//! | default before the cross-attention rebatching, `--minutes 5` (0.44 s per step) | 683 | 0.613 / 1.198 / 0.724 |
 //! | default, `--steps 1300` (≈ 10 min, before the rebatching) | 1300 | 0.538 / 1.175 / 0.738 |
-//! | another world: `--seed 11 --steps 760` (CV 1.164 / 2.844 / 0.733, 5-NN 0.777 / 1.841 / 0.855, prior 0.799, expert 0.946) | 760 | 0.972 / 1.970 / 0.850 |
 //! | default (`--lr 2e-3 --adam-eps 1e-8`, 2 workers), `--steps 650` | 650 | 0.641 / 1.302 / 0.742 |
 //! | default, ego state as text (`--ego text --steps 650`) | 650 | 1.021 / 2.369 / 0.710 |
 //! | `--lr 1e-3 --adam-eps 1e-8 --steps 650` | 650 | 0.643 / 1.509 / 0.733 |
