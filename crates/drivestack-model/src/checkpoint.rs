@@ -104,26 +104,30 @@ pub(crate) fn normal(rng: &mut ChaCha8Rng) -> f32 {
     ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
 }
 
-/// A seeded random checkpoint at O(1) scale (every component visibly changes the output), tensors drawn in
-/// name order from one ChaCha8 stream: the same seed gives the same bytes.
-pub fn random_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
+/// Every tensor of `c`, drawn in name order from one ChaCha8 stream seeded with `seed`: element by element,
+/// `draw(name, init, rng)`. The same seed gives the same bytes.
+fn seeded_weights(c: &Qwen3VlConfig, seed: u64, mut draw: impl FnMut(&str, Init, &mut ChaCha8Rng) -> f32) -> WeightMap {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut specs = expected_tensors(c);
     specs.sort_by(|a, b| a.0.cmp(&b.0));
     let mut w = WeightMap::default();
     for (name, shape, init) in specs {
         let n: usize = shape.iter().product();
-        let data: Vec<f32> = (0..n)
-            .map(|_| match init {
-                Init::NormWeight => 1.0 + (rng.random::<f32>() * 0.2 - 0.1),
-                Init::Bias => 0.1 * normal(&mut rng),
-                Init::Linear(fan_in) => normal(&mut rng) / (fan_in as f32).sqrt(),
-                Init::Normal(std) => std * normal(&mut rng),
-            })
-            .collect();
+        let data: Vec<f32> = (0..n).map(|_| draw(&name, init, &mut rng)).collect();
         w.insert(&name, HostTensor::new(shape, data));
     }
     w
+}
+
+/// A seeded random checkpoint at O(1) scale (every component visibly changes the output), tensors drawn in
+/// name order from one ChaCha8 stream: the same seed gives the same bytes.
+pub fn random_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
+    seeded_weights(c, seed, |_, init, rng| match init {
+        Init::NormWeight => 1.0 + (rng.random::<f32>() * 0.2 - 0.1),
+        Init::Bias => 0.1 * normal(rng),
+        Init::Linear(fan_in) => normal(rng) / (fan_in as f32).sqrt(),
+        Init::Normal(std) => std * normal(rng),
+    })
 }
 
 /// A seeded checkpoint for training from scratch, in the usual transformer initialisation (GPT-2's): every
@@ -134,32 +138,24 @@ pub fn random_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
 /// outputs. Drawn in name order from one ChaCha8 stream.
 pub fn training_weights(c: &Qwen3VlConfig, seed: u64) -> WeightMap {
     const STD: f32 = 0.02;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut specs = expected_tensors(c);
-    specs.sort_by(|a, b| a.0.cmp(&b.0));
     let text_residual = STD / (2.0 * c.text.num_hidden_layers.max(1) as f32).sqrt();
     let vision_residual = STD / (2.0 * c.vision.depth.max(1) as f32).sqrt();
-    let mut w = WeightMap::default();
-    for (name, shape, init) in specs {
-        let n: usize = shape.iter().product();
-        let residual = name.ends_with("o_proj.weight") || name.ends_with("down_proj.weight");
-        let vision_residual_out = name.starts_with("model.visual.blocks.")
-            && (name.ends_with("attn.proj.weight") || name.ends_with("mlp.linear_fc2.weight"));
-        let std = match init {
-            Init::NormWeight => None,
-            Init::Bias => Some(0.0),
-            Init::Linear(_) | Init::Normal(_) if residual => Some(text_residual),
-            Init::Linear(_) | Init::Normal(_) if vision_residual_out => Some(vision_residual),
-            Init::Linear(_) | Init::Normal(_) => Some(STD),
-        };
-        let data: Vec<f32> = match std {
-            None => vec![1.0; n],
-            Some(0.0) => vec![0.0; n],
-            Some(s) => (0..n).map(|_| s * normal(&mut rng)).collect(),
-        };
-        w.insert(&name, HostTensor::new(shape, data));
-    }
-    w
+    seeded_weights(c, seed, |name, init, rng| match init {
+        Init::NormWeight => 1.0,
+        Init::Bias => 0.0,
+        Init::Linear(_) | Init::Normal(_) => {
+            let std = if name.ends_with("o_proj.weight") || name.ends_with("down_proj.weight") {
+                text_residual
+            } else if name.starts_with("model.visual.blocks.")
+                && (name.ends_with("attn.proj.weight") || name.ends_with("mlp.linear_fc2.weight"))
+            {
+                vision_residual
+            } else {
+                STD
+            };
+            std * normal(rng)
+        }
+    })
 }
 
 /// Writes `config.json` (v5 dialect) and `model.safetensors` into `dir` (created if needed).

@@ -419,13 +419,13 @@ impl Actor {
         let b = ids.len();
         let l = layout.ids.len();
         let d = self.config.vlm.text.hidden_size;
-        // Per-item tensors `[N, .., ..]` to per-row ones `[B, .., ..]`.
+        // Per-item tensors `[N, .., ..]` to per-row ones `[B, .., ..]` (only paired items repeat a row).
+        let row_index = (b != items.len())
+            .then(|| Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(row_item, [b]), &device));
         let per_row = |t: Tensor<3>| -> Tensor<3> {
-            if b == items.len() {
-                t
-            } else {
-                let idx = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(row_item.clone(), [b]), &device);
-                t.select(0, idx)
+            match &row_index {
+                Some(idx) => t.select(0, idx.clone()),
+                None => t,
             }
         };
         let fronts =

@@ -183,8 +183,13 @@ impl SpatialCrossAttention {
         let per_pair = total.expect("at least one feature level").reshape([b, m, c]);
         let summed =
             Tensor::<3>::zeros([b, q, c], &device).select_assign(1, pair_query, per_pair, IndexingUpdateOp::Add);
-        let counts: Vec<f32> = proj.hit_counts().iter().map(|&k| 1.0 / k.max(1) as f32).collect();
-        let inv = Tensor::<3>::from_data(TensorData::new(counts, [1, q, 1]), &device);
+        // The cameras that see each pillar: its number of pairs.
+        let mut hits = vec![0usize; q];
+        for &(_, qi) in &pairs {
+            hits[qi] += 1;
+        }
+        let inv: Vec<f32> = hits.iter().map(|&k| 1.0 / k.max(1) as f32).collect();
+        let inv = Tensor::<3>::from_data(TensorData::new(inv, [1, q, 1]), &device);
         residual + self.output_proj.forward(summed * inv)
     }
 }
