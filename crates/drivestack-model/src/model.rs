@@ -234,7 +234,6 @@ impl Qwen3Vl {
     }
 }
 
-/// The causal (plus key-padding) mask `[B, 1, L, past+L]`, true where attention is not allowed.
 /// The layer context of a prefill from an empty cache: the MRoPE tables `cos`/`sin` (`[B, L, head_dim]`, host)
 /// and the causal mask with `padding`'s keys masked.
 pub(crate) fn prefill_context(
@@ -251,6 +250,7 @@ pub(crate) fn prefill_context(
     }
 }
 
+/// The causal (plus key-padding) mask `[B, 1, L, past+L]`, true where attention is not allowed.
 pub(crate) fn causal_mask(
     b: usize,
     l: usize,

@@ -253,8 +253,6 @@ pub struct TextModel {
     /// Output head `[D, V]` (transposed), for untied checkpoints. A tied decoder has none: its head is
     /// `embed_tokens` itself, so training updates one shared matrix as in Hugging Face.
     pub lm_head: Option<Param<Tensor<2>>>,
-    /// Whether the head is tied to the embedding (then it is not written on save).
-    pub tied: bool,
 }
 
 impl TextModel {
@@ -270,7 +268,6 @@ impl TextModel {
             layers,
             norm: RmsNorm::load(w, "model.language_model.norm", d, c.rms_norm_eps, device)?,
             lm_head,
-            tied,
         })
     }
 
