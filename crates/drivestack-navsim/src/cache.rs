@@ -155,17 +155,16 @@ mod tests {
         assert_eq!(base, input_hash(b"scene", &[1; 32]));
         assert_ne!(base, input_hash(b"scenf", &[1; 32]));
         assert_ne!(base, input_hash(b"scene", &[2; 32]));
-        // Both version stamps are hashed, each as its own length-prefixed part.
-        let manual =
+        // Both version stamps are hashed, each as its own length-prefixed part (the layout `.inputs` files of
+        // earlier runs are compared against).
+        let layout =
             sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), METRIC_CACHE_VERSION.as_bytes(), b"scene", &[1; 32]]);
-        assert_eq!(base, manual);
-        let without_pdm = sha256_hex(&[CACHE_BUILDER_VERSION.as_bytes(), b"scene", &[1; 32]]);
-        assert_ne!(base, without_pdm);
+        assert_eq!(base, layout);
     }
 
     #[test]
-    fn sha256_hex_matches_the_published_test_vector() {
-        // SHA-256 of 8 zero bytes (the length prefix of one empty part).
+    fn sha256_hex_of_one_empty_part() {
+        // SHA-256 of 8 zero bytes (the length prefix of one empty part), as `sha256sum` gives it.
         assert_eq!(sha256_hex(&[b""]), "af5570f5a1810b7af78caf4bc70a660f0df51e42baf91d4de5b2328de0e83dfc");
     }
 }

@@ -77,13 +77,8 @@ pub struct LogFrame {
 
 /// pyquaternion's `Quaternion(w, x, y, z).yaw_pitch_roll[0]`: [`Quaternion::yaw`] (normalised only when
 /// |1 − Σq²| ≥ 1e-14, then `atan2(2(w·z − x·y), 1 − 2(y² + z²))` — note the minus sign, README §3.1 of the
-/// fixture), except that a quaternion of zero norm is left unnormalised as pyquaternion leaves it (yaw 0, not
-/// NaN).
+/// fixture; a zero quaternion, which pyquaternion leaves unnormalised, has yaw 0), for a `[w, x, y, z]` array.
 pub fn pyquaternion_yaw(q: [f64; 4]) -> f64 {
-    let ss = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
-    if ss == 0.0 {
-        return (2.0 * (q[0] * q[3] - q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
-    }
     Quaternion { w: q[0], x: q[1], y: q[2], z: q[3] }.yaw()
 }
 

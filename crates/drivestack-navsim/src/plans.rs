@@ -42,15 +42,12 @@ pub fn pdm_closed_plan(cache: &MetricCache) -> Result<Vec<[f64; 3]>> {
     (1..=8)
         .map(|k| {
             let t = k as f64 * 0.5;
-            cache
-                .pdm_reference
-                .iter()
-                .find(|s| (s[0] - t).abs() < 1e-9)
-                .map(|s| matrix_relative(origin, [s[1], s[2], s[3]]))
-                .ok_or_else(|| NavsimError::Plan {
+            cache.pdm_reference_at(t).map(|s| matrix_relative(origin, [s[1], s[2], s[3]])).ok_or_else(|| {
+                NavsimError::Plan {
                     plan: "PDM-Closed",
                     message: format!("the metric cache's reference has no state at t = {t} s (t0 {} us)", cache.t0_us),
-                })
+                }
+            })
         })
         .collect()
 }

@@ -18,17 +18,15 @@
 //! situation and the mean EPDMS (without EC: each scene is scored alone).
 
 use drivestack_pdm::closed::geometry::polygon_distance;
+use drivestack_pdm::closed::PdmClosedConfig;
 use drivestack_pdm::evaluate::{BaselinePlanner, SceneSet};
 use drivestack_pdm::state::idx;
 use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
 use drivestack_scene::dataset::Dataset;
-use drivestack_scene::geom::{Polygon, Pose2};
+use drivestack_scene::geom::Pose2;
 use drivestack_scene::{LightState, Map, Scene, PACIFICA};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
-
-/// The IDM's maximum deceleration in PDM-Closed (m/s²).
-const DECEL_MAX: f64 = 3.0;
 
 struct Failure {
     token: String,
@@ -69,11 +67,11 @@ fn probe(scene: &Scene, map: &Map, planner: Planner) -> Probed {
     let cache = MetricCache::from_scene(scene, map).map_err(|e| e.to_string())?;
     let prepared = PreparedCache::new(&cache).map_err(|e| e.to_string())?;
     let plan = match planner {
-        Planner::PdmClosed => BaselinePlanner::PdmClosed.trajectory(&cache),
-        Planner::Expert => BaselinePlanner::Expert.trajectory(&cache),
+        Planner::PdmClosed => BaselinePlanner::PdmClosed.trajectory(&cache)?,
+        Planner::Expert => BaselinePlanner::Expert.trajectory(&cache)?,
         Planner::YellowAsRed => {
             let seen = MetricCache::from_scene(&yellow_as_red(scene), map).map_err(|e| e.to_string())?;
-            BaselinePlanner::PdmClosed.trajectory(&seen)
+            BaselinePlanner::PdmClosed.trajectory(&seen)?
         }
     };
     let r = prepared.score_v2(&plan, V2Options::default()).map_err(|e| e.to_string())?;
@@ -113,15 +111,15 @@ fn probe(scene: &Scene, map: &Map, planner: Planner) -> Probed {
     let ci = scene.current_index();
     let state0 = light_at(scene, ci, id);
     let first_red = (0..r.states.len()).find(|&t| light.red.at(t)).unwrap_or(0);
-    let d0 = polygon_distance(&footprint(0), &Polygon::new(poly.exterior.clone()));
+    let d0 = polygon_distance(&footprint(0), &poly);
     let v0 = r.states[0][idx::VX];
     let v_red = r.states[first_red][idx::VX];
-    let d_red = polygon_distance(&footprint(first_red), &Polygon::new(poly.exterior.clone()));
+    let d_red = polygon_distance(&footprint(first_red), &poly);
     let need = |v: f64, d: f64| if d > 0.0 { v * v / (2.0 * d) } else { f64::INFINITY };
     let cause = if d0 == 0.0 {
         "inside_at_t0"
     } else if state0 == Some(LightState::Red) {
-        if need(v0, d0) > DECEL_MAX {
+        if need(v0, d0) > PdmClosedConfig::default().decel_max {
             "red_at_t0_cannot_stop"
         } else {
             "red_at_t0_planner"

@@ -185,6 +185,12 @@ pub struct MetricCache {
 }
 
 impl MetricCache {
+    /// The PDM-Closed reference state `[t, x, y, heading]` at `t` seconds (global frame), if the reference has
+    /// one at that time.
+    pub fn pdm_reference_at(&self, t: f64) -> Option<[f64; 4]> {
+        self.pdm_reference.iter().find(|s| (s[0] - t).abs() < 1e-9).copied()
+    }
+
     /// Parses the JSON form and validates it. Errors carry the JSON path of the bad field.
     pub fn from_json_str(s: &str) -> Result<Self> {
         let de = &mut serde_json::Deserializer::from_str(s);

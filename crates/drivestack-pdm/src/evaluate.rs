@@ -45,22 +45,25 @@ impl BaselinePlanner {
         }
     }
 
-    /// The plan of this planner from a metric cache alone.
-    pub fn trajectory(self, cache: &MetricCache) -> Vec<[f64; 3]> {
+    /// The plan of this planner from a metric cache alone. PDM-Closed's is its reference sampled at
+    /// 0.5 … 4.0 s, relative to the ego state; an error names a sample time the reference lacks.
+    pub fn trajectory(self, cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
         match self {
-            BaselinePlanner::Expert => cache.trajectory.clone(),
+            BaselinePlanner::Expert => Ok(cache.trajectory.clone()),
             BaselinePlanner::ConstantVelocity => {
                 let v = cache.ego.vx.hypot(cache.ego.vy);
-                (1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect()
+                Ok((1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect())
             }
             BaselinePlanner::PdmClosed => {
                 let origin = Pose2::new(cache.ego.x, cache.ego.y, cache.ego.heading);
-                let last = cache.pdm_reference.len().saturating_sub(1);
                 (1..=8)
-                    .filter_map(|k| cache.pdm_reference.get((5 * k).min(last)))
-                    .map(|r| {
+                    .map(|k| {
+                        let t = 0.5 * k as f64;
+                        let r = cache.pdm_reference_at(t).ok_or_else(|| {
+                            format!("the metric cache's PDM-Closed reference has no state at t = {t} s")
+                        })?;
                         let p = origin.relative(Pose2::new(r[1], r[2], r[3]));
-                        [p.x, p.y, p.heading]
+                        Ok([p.x, p.y, p.heading])
                     })
                     .collect()
             }
@@ -74,7 +77,7 @@ impl ScenePlanner for BaselinePlanner {
     }
 
     fn plan(&self, _scene: &Scene, cache: &MetricCache) -> Result<Vec<[f64; 3]>, String> {
-        Ok(self.trajectory(cache))
+        self.trajectory(cache)
     }
 }
 

@@ -157,17 +157,18 @@ pub struct PreparedCache {
     model_trajectory: Vec<[f64; 3]>,
 }
 
-/// Simulates an ego-local 8-pose trajectory (validated) from `initial` at `t0_us` → 41 states.
-fn simulate_trajectory(t0_us: i64, initial: &State, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
-    check_trajectory(trajectory).map_err(|(f, m)| PdmError::invalid(format!("trajectory{f}"), m))?;
+/// Simulates an ego-local 8-pose trajectory (validated; errors name it `field`) from `initial` at `t0_us` → 41
+/// states.
+fn simulate_trajectory(field: &str, t0_us: i64, initial: &State, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
+    check_trajectory(trajectory).map_err(|(f, m)| PdmError::invalid(format!("{field}{f}"), m))?;
     let r = trajectory_reference(t0_us, initial, trajectory);
-    simulate(initial, &r).ok_or_else(|| sim_error("trajectory"))
+    simulate(initial, &r).ok_or_else(|| sim_error(field))
 }
 
 /// Simulates a trajectory for `cache`'s ego without preparing the rest of the cache (what EC needs of the
 /// previous frame).
 pub fn simulate_for_cache(cache: &MetricCache, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
-    simulate_trajectory(cache.t0_us, &initial_state(&cache.ego), trajectory)
+    simulate_trajectory("trajectory", cache.t0_us, &initial_state(&cache.ego), trajectory)
 }
 
 fn sim_error(field: &str) -> PdmError {
@@ -204,9 +205,6 @@ impl PreparedCache {
         cache.validate()?;
         let initial = initial_state(&cache.ego);
         let history = cache.ego_history.as_ref().map(|h| history_states(cache.t0_us, h));
-        let simulate_plan = |t0_us: i64, start: &State, plan: &[[f64; 3]], field: &str| {
-            simulate(start, &trajectory_reference(t0_us, start, plan)).ok_or_else(|| sim_error(field))
-        };
         // Independent parts run side by side (results do not depend on how rayon schedules them): the map
         // index and observation on one side, the three simulations on the other.
         let ((map, obs2), (pdm_states, human_states, prev)) = rayon::join(
@@ -217,10 +215,11 @@ impl PreparedCache {
                 let human = cache
                     .human_trajectory
                     .as_ref()
-                    .map(|h| simulate_plan(cache.t0_us, &initial, h, "human_trajectory"));
+                    .map(|h| simulate_trajectory("human_trajectory", cache.t0_us, &initial, h));
                 let prev = cache.prev.as_ref().map(|p| {
                     let pi = initial_state(&p.ego);
-                    simulate_plan(p.t0_us, &pi, &p.trajectory, "prev.trajectory").map(|s| (s, cache.t0_us - p.t0_us))
+                    simulate_trajectory("prev.trajectory", p.t0_us, &pi, &p.trajectory)
+                        .map(|s| (s, cache.t0_us - p.t0_us))
                 });
                 (pdm, human, prev)
             },
@@ -315,12 +314,7 @@ impl PreparedCache {
 
     /// Simulates an ego-local 8-pose trajectory (validated) → 41 states.
     pub fn simulate(&self, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
-        simulate_trajectory(self.t0_us, &self.initial, trajectory)
-    }
-
-    /// The cache's start time, µs (EC's frame gap is the difference of two of these).
-    pub fn t0_us(&self) -> i64 {
-        self.t0_us
+        simulate_trajectory("trajectory", self.t0_us, &self.initial, trajectory)
     }
 
     /// EPDMS of one trajectory (navsim main; PDMS.md §1.2).

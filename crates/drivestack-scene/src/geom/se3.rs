@@ -28,7 +28,8 @@ impl Quaternion {
     /// `atan2(2(w·z − x·y), 1 − 2(y² + z²))`, after normalising only when |1 − |q|²| ≥ 1e-14.
     pub fn yaw(self) -> f64 {
         let n2 = self.w * self.w + self.x * self.x + self.y * self.y + self.z * self.z;
-        let q = if (1.0 - n2).abs() >= 1e-14 {
+        // A zero quaternion stays as it is (pyquaternion skips normalising a zero norm): yaw 0, not NaN.
+        let q = if (1.0 - n2).abs() >= 1e-14 && n2 > 0.0 {
             let n = n2.sqrt();
             Quaternion { w: self.w / n, x: self.x / n, y: self.y / n, z: self.z / n }
         } else {

@@ -124,8 +124,10 @@ pub fn summary_table(rows: &[(&str, &Summary)]) -> String {
         t += &format!("(EC over the {} scenes with a previous frame.)\n", s.scored_ec);
     }
     for (name, s) in rows.iter().filter(|(_, s)| s.scored < s.scenes) {
-        t +=
-            &format!("({name}: {} of {} scenes scored; the others are invalid rows of its CSV.)\n", s.scored, s.scenes);
+        t += &format!(
+            "({name}: {} of {} scenes scored; the others failed to plan or score: valid = False in its CSV.)\n",
+            s.scored, s.scenes
+        );
     }
     t
 }
@@ -160,13 +162,8 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         }
         println!("{v}");
     } else {
-        println!(
-            "planner {} on {} ({split}): {} of {} scenes scored",
-            planner.cli_name(),
-            dir.display(),
-            summary.scored,
-            summary.scenes
-        );
+        // The table says how many scenes were scored when some were not.
+        println!("planner {} on {} ({split}), {} scenes", planner.cli_name(), dir.display(), summary.scenes);
         print!("{}", summary_table(&[(planner.cli_name(), &summary)]));
         println!("per-token CSV: {}", csv_path.display());
     }
