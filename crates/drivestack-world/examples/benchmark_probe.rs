@@ -1,6 +1,7 @@
 //! Generates a world, applies the scene filter and scores the baselines on the filtered test split, in
 //! memory: `cargo run --release -p drivestack-world --example benchmark_probe -- LOGS SEED`. Diagnostics, by
-//! environment variable: `PROBE_ALL` (statistics of every simulated scene), `PROBE_ROWS` (the test scenes the
+//! environment variable: `PROBE_SPLITS` (filter and score every split, not only test: more scenes, less noise),
+//! `PROBE_ALL` (statistics of every simulated scene), `PROBE_ROWS` (the test scenes the
 //! expert scores below 0.9 on), `PROBE_HARD` (scenes whose ego brakes or accelerates beyond 6 m/s², with the
 //! history around it), `PROBE_ROUTES` (each log's route and the turns out of its first roadblock).
 
@@ -13,7 +14,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let logs: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let cfg = WorldConfig::default();
+    let mut cfg = WorldConfig::default();
+    let every_split = std::env::var_os("PROBE_SPLITS").is_some();
+    if every_split {
+        cfg.filter.train = true;
+    }
     let t = std::time::Instant::now();
     let mut world = generate_world(&cfg, seed, logs, |_| {}).expect("generates");
     let sim_s = t.elapsed().as_secs_f64();
@@ -64,7 +69,7 @@ fn main() {
     let test: Vec<_> = world
         .logs
         .iter()
-        .filter(|l| world.splits.test.contains(&l.log_name))
+        .filter(|l| every_split || world.splits.test.contains(&l.log_name))
         .flat_map(|l| l.scenes.iter().cloned())
         .collect();
     println!("{}", summarize(test.iter()));
@@ -84,22 +89,69 @@ fn main() {
         let m = s.summary();
         println!("{:<18} {:?} pdms {:?}", s.planner, m.means, m.pdms_v1);
     }
+    // The expert's mean EP and EPDMS per situation (a scene counts for each of its situations).
+    let mut by: std::collections::BTreeMap<&str, (usize, f64, f64)> = Default::default();
+    for (row, scene) in scores[0].rows.iter().zip(&set.scenes) {
+        let Some(v2) = &row.v2 else { continue };
+        let mut names: Vec<&str> = scene.situations.iter().map(|s| s.name()).collect();
+        names.push("(all)");
+        if scene.situations.is_empty() {
+            names.push("(none)");
+        }
+        for n in names {
+            let e = by.entry(n).or_default();
+            e.0 += 1;
+            e.1 += v2.scores.ep;
+            e.2 += v2.epdms;
+        }
+    }
+    for (n, (c, ep, epdms)) in &by {
+        let c = *c as f64;
+        println!(
+            "  {n:<20} {c:>5} ep {:.3} epdms {:.3} ep-loss share {:.3}",
+            ep / c,
+            epdms / c,
+            (c - ep) / set.scenes.len() as f64
+        );
+    }
     if std::env::var_os("PROBE_ROWS").is_some() {
-        for (row, scene) in scores[0].rows.iter().zip(&set.scenes) {
+        for ((row, scene), pdm) in scores[0].rows.iter().zip(&set.scenes).zip(&scores[2].rows) {
             let Some(v2) = &row.v2 else { continue };
             if v2.scores.ep < 0.9 || v2.epdms < 0.9 {
                 let f = scene.current_frame();
                 let sit: Vec<&str> = scene.situations.iter().map(|s| s.name()).collect();
                 println!(
-                    "{} ep {:.2} epdms {:.2} v {:.1} a {:.1} end {:.1} {:?}",
+                    "{} ep {:.2} epdms {:.2} v {:.1} a {:.1} end {:.1} pdm end {:.1} {:?}",
                     row.token,
                     v2.scores.ep,
                     v2.epdms,
                     f.ego.velocity.x,
                     f.ego.acceleration.x,
                     row.trajectory.last().map_or(0.0, |p| p[0]),
+                    pdm.trajectory.last().map_or(0.0, |p| p[0]),
                     sit
                 );
+                if std::env::var_os("PROBE_FUTURE").is_some() && f.ego.velocity.x < 0.5 {
+                    for fr in &scene.frames[scene.current_index()..] {
+                        let e = fr.ego.pose;
+                        let near: Vec<String> = fr
+                            .agents
+                            .iter()
+                            .filter_map(|a| {
+                                let r = e.inverse_transform_point(a.pose.position());
+                                (r.x > -2.0 && r.x < 25.0 && r.y.abs() < 6.0)
+                                    .then(|| format!("{:?}@({:.1},{:.1}) v{:.1}", a.kind, r.x, r.y, a.velocity.norm()))
+                            })
+                            .collect();
+                        println!(
+                            "   v {:.2} a {:.2} lights {} near {:?}",
+                            fr.ego.velocity.x,
+                            fr.ego.acceleration.x,
+                            fr.traffic_lights.iter().filter(|t| t.state == drivestack_scene::LightState::Red).count(),
+                            near
+                        );
+                    }
+                }
             }
         }
     }

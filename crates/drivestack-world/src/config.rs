@@ -76,7 +76,7 @@ pub struct WorldConfig {
     /// scorer its 5 s of agent futures); the expert trajectory is always the first 8 (4 s). Allowed 8..=20; 8 cuts
     /// the shorter 4 s scenes (v2 scoring only).
     pub num_future_frames: usize,
-    /// Who drives the ego (default "pdm-closed"): "pdm-closed" (PDM-Closed replanning at 10 Hz within the
+    /// Who drives the ego (default "pdm-closed"): "pdm-closed" (PDM-Closed replanning at 2 Hz within the
     /// rule-based layer's stop/go decisions, see `PdmClosedExpert`) or "rule-based" (`RuleBasedExpert` alone).
     pub expert: ExpertKind,
     /// The road-network generator's settings.

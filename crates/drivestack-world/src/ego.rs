@@ -8,7 +8,7 @@
 use crate::motion::{
     lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
 };
-use crate::simmap::{off_tracking, path_pose, project, SimMap};
+use crate::simmap::{off_tracking, path_pose, project, Piece, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -39,10 +39,47 @@ pub struct WorldView<'a> {
 }
 
 impl WorldView<'_> {
-    /// Whether another vehicle holds a connector that conflicts with `connector` ([`SimMap::ego_conflicts`]).
+    /// Whether another vehicle holds a connector that conflicts with `connector` ([`SimMap::ego_conflicts`])
+    /// and has not yet left the part of it that comes near `connector`: a vehicle whose rear is past that
+    /// zone (it is leaving the intersection, or ahead of the ego in the lane both merge into) no longer stands
+    /// in the ego's way, and PDM-Closed (the scorer's progress reference) would not wait for it either.
     pub fn conflict_claimed(&self, connector: MapId) -> bool {
-        self.map.ego_conflicts(connector).any(|c| self.claimed.get(&c).is_some_and(|v| !v.is_empty()))
+        let ego_piece = self.map.p(connector);
+        self.map.ego_conflicts(connector).any(|c| {
+            let Some(holders) = self.claimed.get(&c).filter(|v| !v.is_empty()) else { return false };
+            let other = self.map.p(c);
+            let zone_end = conflict_zone_end(ego_piece, other);
+            holders.iter().any(|id| {
+                let Some(b) = self.bodies.iter().find(|b| b.id == *id) else { return true };
+                let rear = project(other, b.center).station - b.length / 2.0;
+                rear <= zone_end + CONFLICT_CLEAR
+            })
+        })
     }
+}
+
+/// Distance (m) between the baselines of two connectors within which they conflict for the ego (the
+/// simulated map's ego conflict distance).
+const CONFLICT_REACH: f64 = 4.5;
+/// Margin (m) past the conflict zone that a holder's rear must have reached before the ego ignores it.
+const CONFLICT_CLEAR: f64 = 1.0;
+
+/// The last station of `other` whose baseline comes within [`CONFLICT_REACH`] of `ego`'s: where the conflict
+/// zone ends on `other` (its end when the two end in the same lane, or when none comes that near).
+fn conflict_zone_end(ego: &Piece, other: &Piece) -> f64 {
+    if ego.next.iter().any(|n| other.next.contains(n)) {
+        return other.length;
+    }
+    let mut end: Option<f64> = None;
+    let mut st = 0.0;
+    while st <= other.length {
+        let p = other.baseline.interpolate(st).position();
+        if ego.baseline.project(p).point.distance(p) < CONFLICT_REACH {
+            end = Some(st);
+        }
+        st += 1.0;
+    }
+    end.unwrap_or(other.length)
 }
 
 /// A driver of the ego. Called once per simulation step; returns the ego's state `dt` seconds later.
@@ -186,28 +223,42 @@ impl RuleBasedExpert {
 /// Half width of the band around a connector's baseline in which a pedestrian on its crosswalk is in the ego's
 /// path: a lane's half width plus a margin for the ego's swept corners.
 const CROSSING_BAND: f64 = 1.75 + 1.25;
+/// A crosswalk that begins more than this far along a connector (m) is waited for at the crosswalk, not at the
+/// connector's entry: the far-side crosswalk of a turn, after the intersection.
+const FAR_CROSSWALK: f64 = 4.0;
+/// Where the ego waits before a crosswalk along a connector: the front this far before its edge (m).
+pub(crate) const CROSSWALK_MARGIN: f64 = 1.5;
 /// Seconds ahead for which a walker's position (at its current velocity) counts as about to enter that band.
 const CROSSING_LOOKAHEAD_S: f64 = 2.5;
 
-/// Whether a pedestrian on a crosswalk that connector `c` crosses is in the ego's path over it, or about to
-/// enter it: within [`CROSSING_BAND`] of the connector's baseline where it crosses, now or at its current
-/// velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers elsewhere on the crosswalk (the far lanes) do not stop
-/// the ego; a walker who later steps into its corridor still does, through the corridor check.
-fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId) -> bool {
+/// The station on connector `c` where the first crosswalk with a pedestrian in the ego's path over it begins
+/// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] of the connector's
+/// baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
+/// elsewhere on the crosswalk (the far lanes) do not stop the ego; a walker who later steps into its corridor
+/// still does, through the corridor check. Crosswalks that begin before `from` (stations the front has passed)
+/// are not looked at.
+fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId, from: f64) -> Option<f64> {
     let piece = view.map.p(c);
-    piece.crosswalks.iter().any(|(k, s_in, s_out)| {
-        let poly = &view.map.crosswalks[*k].polygon;
-        let in_band = |p: drivestack_scene::Point2| {
-            let q = project(piece, p);
-            q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < CROSSING_BAND
-        };
-        view.bodies.iter().filter(|b| b.pedestrian).any(|b| {
-            let on = poly.contains(b.center);
-            let soon = b.center + b.velocity * CROSSING_LOOKAHEAD_S;
-            (on && in_band(b.center))
-                || ((on || poly.contains(soon)) && (1..=5).any(|i| in_band(b.center + b.velocity * (0.5 * i as f64))))
+    piece
+        .crosswalks
+        .iter()
+        .filter(|(_, s_in, _)| *s_in >= from)
+        .filter(|(k, s_in, s_out)| {
+            let poly = &view.map.crosswalks[*k].polygon;
+            let in_band = |p: drivestack_scene::Point2| {
+                let q = project(piece, p);
+                q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < CROSSING_BAND
+            };
+            view.bodies.iter().filter(|b| b.pedestrian).any(|b| {
+                let on = poly.contains(b.center);
+                let soon = b.center + b.velocity * CROSSING_LOOKAHEAD_S;
+                (on && in_band(b.center))
+                    || ((on || poly.contains(soon))
+                        && (1..=5).any(|i| in_band(b.center + b.velocity * (0.5 * i as f64))))
+            })
         })
-    })
+        .map(|(_, s_in, _)| *s_in)
+        .min_by(f64::total_cmp)
 }
 
 /// Whether the ego, about to turn left across connector `c` (its front `d` before the entry, at speed `v`),
@@ -269,10 +320,12 @@ fn needed_lane(map: &SimMap, lane: MapId, connectors: &[MapId]) -> Option<MapId>
 pub(crate) struct Decision {
     /// Nearest body in the corridor ahead.
     pub hit: Option<Hit>,
-    /// Distance from the front bumper to the stop point ([`STOP_MARGIN`] before the entry of `stop_connector`).
+    /// Distance from the front bumper to the stop point: [`STOP_MARGIN`] before the entry of `stop_connector`,
+    /// or [`CROSSWALK_MARGIN`] before a crosswalk further along a connector (then `stop_connector` is None).
     pub stop: Option<f64>,
-    /// The first connector ahead when the ego must stop before it (red, a yellow it cannot clear, a conflicting
-    /// connector held by another vehicle, or pedestrians on its crosswalks).
+    /// The first connector ahead when the ego must stop before its entry (red, a yellow it cannot clear, a
+    /// conflicting connector held by another vehicle, oncoming traffic for a permissive left, or pedestrians on
+    /// a crosswalk at its entry).
     pub stop_connector: Option<MapId>,
     /// Connectors of the path ahead (within 90 m of the front) whose light is red now.
     pub red_ahead: Vec<MapId>,
@@ -429,33 +482,47 @@ impl RuleBasedExpert {
                 hit = nearest_in_corridor(map, &self.path, &corridor, EGO_ID, view.bodies.iter(), origin);
             }
         }
-        // Stops: the first connector ahead whose entry the front has not crossed.
+        // Stops: the first connector ahead whose entry the front has not crossed, or a crosswalk with walkers
+        // in the ego's path further along it (or along the connector the ego is in): the ego waits just before
+        // that crosswalk, as PDM-Closed (the scorer's progress reference) would, not at the connector's entry.
         let mut stop: Option<f64> = None;
+        let mut stop_connector: Option<MapId> = None;
         let mut offset = 0.0;
         for (k, id) in self.path.iter().enumerate() {
             let p = map.p(*id);
-            if k > 0 && p.is_connector {
-                let d = offset - front;
-                if d > 90.0 {
+            let d = offset - front;
+            if d > 90.0 {
+                break;
+            }
+            if p.is_connector && (k == 0 || d <= -0.05) {
+                // Inside this connector: only the crosswalks ahead of the front can stop the ego here.
+                if let Some(s_in) = walkers_on_crosswalks(view, *id, -d + CROSSWALK_MARGIN) {
+                    stop = Some(d + s_in - CROSSWALK_MARGIN);
                     break;
                 }
-                if d > -0.05 {
-                    let must_stop = match map.light(*id, view.t) {
-                        Some(LightState::Red) => true,
-                        Some(LightState::Yellow) => {
-                            let comfortable = d >= v * v / (2.0 * 3.5);
-                            let ttr = map.time_to_red(*id, view.t, 10.0);
-                            comfortable || v < 0.5 || d / v > ttr - 0.5
-                        }
-                        _ => false,
-                    } || view.conflict_claimed(*id)
-                        || walkers_on_crosswalks(view, *id)
-                        || (d - STOP_MARGIN >= v * v / (2.0 * COMFORT_DECEL) && oncoming_blocks_left(view, *id, d, v));
-                    if must_stop {
-                        stop = Some(d - STOP_MARGIN);
+            } else if k > 0 && p.is_connector {
+                let must_stop = match map.light(*id, view.t) {
+                    Some(LightState::Red) => true,
+                    Some(LightState::Yellow) => {
+                        let comfortable = d >= v * v / (2.0 * 3.5);
+                        let ttr = map.time_to_red(*id, view.t, 10.0);
+                        comfortable || v < 0.5 || d / v > ttr - 0.5
                     }
-                    break;
+                    _ => false,
+                } || view.conflict_claimed(*id)
+                    || (d - STOP_MARGIN >= v * v / (2.0 * COMFORT_DECEL) && oncoming_blocks_left(view, *id, d, v));
+                if must_stop {
+                    stop = Some(d - STOP_MARGIN);
+                    stop_connector = Some(*id);
+                } else if let Some(s_in) = walkers_on_crosswalks(view, *id, 0.0) {
+                    if s_in > FAR_CROSSWALK {
+                        stop = Some(d + s_in - CROSSWALK_MARGIN);
+                    } else {
+                        stop = Some(d - STOP_MARGIN);
+                        stop_connector = Some(*id);
+                    }
                 }
+                break;
             }
             offset += p.length;
         }
@@ -486,15 +553,6 @@ impl RuleBasedExpert {
             }
             offset += p.length;
         }
-        let stop_connector = stop.and_then(|_| {
-            let mut offset = 0.0;
-            self.path.iter().enumerate().find_map(|(k, id)| {
-                let p = map.p(*id);
-                let d = offset - front;
-                offset += p.length;
-                (k > 0 && p.is_connector && d > -0.05).then_some(*id)
-            })
-        });
         Some(Decision { hit, stop, stop_connector, red_ahead, a_curve, v0 })
     }
 

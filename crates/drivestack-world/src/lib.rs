@@ -8,7 +8,7 @@
 //!   yielding through connector claims; cyclists in the rightmost lane; pedestrians on sidewalks and crosswalks;
 //!   parked cars, cones, barriers and signs;
 //! - the ego, driven through the [`EgoDriver`] trait along a route over 1–3 intersections: by default
-//!   [`PdmClosedExpert`] (navsim's PDM-Closed, replanning at 10 Hz within the rule-based layer's stop/go
+//!   [`PdmClosedExpert`] (navsim's PDM-Closed, replanning at 2 Hz within the rule-based layer's stop/go
 //!   decisions), or [`RuleBasedExpert`] alone (`expert = "rule-based"`);
 //! - situations staged near the ego ([`events`], rates in [`EventConfig`]): double-parked cars and barriers
 //!   blocking its lane, slow cyclists, lead vehicles braking hard, cut-ins, pedestrians stepping out away from

@@ -6,14 +6,16 @@
 //! 1. **Rule layer** ([`RuleBasedExpert`] as a decision maker, never moving the ego itself): it follows the ego
 //!    along its route's lane path, starts lane changes when the route needs one (with its gap check), and
 //!    decides where the ego must stop: a red light, a yellow it cannot clear, a crossing connector that other
-//!    traffic holds, pedestrians on the crosswalks of the next connector. PDM-Closed alone does not yield at
-//!    intersections; the rule layer does.
-//! 2. **PDM-Closed plans within those decisions** every [`PdmClosedExpert::replan_every`] steps (default 1 =
-//!    10 Hz, as navsim runs it) from what the world knows now: the ego state (with the steering and yaw rate
+//!    traffic holds in its conflict zone, oncoming traffic before a permissive left, pedestrians in its path on a
+//!    crosswalk (at the connector's entry, or before a crosswalk further along it). PDM-Closed alone does not
+//!    yield at intersections; the rule layer does.
+//! 2. **PDM-Closed plans within those decisions** every [`PdmClosedExpert::replan_every`] steps (default
+//!    [`DEFAULT_REPLAN_EVERY`] = 0.5 s, and at once whenever a decision changes) from what the world knows now: the ego state (with the steering and yaw rate
 //!    of the tracked plan), the drivable map within 100 m, the route lanes, a centerline along the rule layer's
 //!    lane path (shifted by the lane change under way, so a lane change is a smooth reference), the current
 //!    boxes and velocities of every body within 100 m, and as red lights the connectors ahead that are red
-//!    *plus the connector the rule layer stops before* (a virtual stop line). The speed limit is the rule
+//!    *plus the connector the rule layer stops before* (a virtual stop line); a crosswalk stop along a
+//!    connector becomes a virtual barrier across the lane instead. The speed limit is the rule
 //!    layer's desired speed, lowered ahead of curves so the ego can slow down at 1.5 m/s² before them.
 //! 3. **Tracking**: the ego takes the next state of the chosen proposal as the scorer's LQR tracker + kinematic
 //!    bicycle simulated it from the current state (so steering and acceleration stay continuous).
@@ -46,6 +48,15 @@ const CENTERLINE_AHEAD: f64 = 150.0;
 const CENTERLINE_STEP: f64 = 1.0;
 /// Deceleration assumed when lowering the speed limit ahead of a curve (m/s²).
 const CURVE_DECEL: f64 = 1.5;
+/// Steps between PDM-Closed runs by default (0.5 s at 10 Hz). PDM-Closed's tracked plan starts slowly: its LQR
+/// follows a least-squares velocity profile that lags the IDM proposal over the first second, so an ego that
+/// replans every step keeps repeating that first 0.1 s and accelerates at ~1 m/s² where the scorer's one-shot
+/// reference reaches ~1.4. Measured on 20-log worlds (seed 11, every split filtered): the expert's EP 0.762 at
+/// 1 step, 0.788 at 3, 0.808 at 5; 10 and 20 steps gain nothing more (0.813, 0.815) and 10 left the drivable
+/// area. Emergencies do not wait for the next plan: the braking cap and the guard act at every step.
+pub const DEFAULT_REPLAN_EVERY: usize = 5;
+/// How far beyond a crosswalk stop point the virtual stop box begins (m).
+const STOP_BOX_AHEAD: f64 = 0.5;
 /// Clearance the guard keeps to the nearest body in the corridor (m).
 const GUARD_GAP: f64 = 0.5;
 /// Douglas–Peucker tolerance for the centerline and the map polygons PDM-Closed gets (m). The generator samples
@@ -169,8 +180,9 @@ pub struct PdmClosedExpert {
     /// Simulated states of the chosen proposal (41, from the state it was planned at) and the steps taken.
     plan: Vec<State>,
     taken: usize,
-    /// The stop connector and red connectors the plan was made with.
-    planned_for: (Option<MapId>, Vec<MapId>),
+    /// The stop connector, red connectors and crosswalk stop (the virtual stop box is there) the plan was made
+    /// with.
+    planned_for: (Option<MapId>, Vec<MapId>, bool),
     planned_lane_change: bool,
     /// The full 11-float state of the ego as last tracked (steering, yaw rate, …).
     state: Option<State>,
@@ -181,9 +193,9 @@ pub struct PdmClosedExpert {
 
 impl PdmClosedExpert {
     /// `speed_factor` (clamped to [0.8, 1]) scales the speed limit, as for [`RuleBasedExpert::new`]; navsim's
-    /// metric-cache PDM-Closed parameters; replanning every step (10 Hz).
+    /// metric-cache PDM-Closed parameters; replanning every [`DEFAULT_REPLAN_EVERY`] steps.
     pub fn new(speed_factor: f64) -> Self {
-        Self::with_config(speed_factor, PdmClosedConfig::default(), 1)
+        Self::with_config(speed_factor, PdmClosedConfig::default(), DEFAULT_REPLAN_EVERY)
     }
 
     /// With PDM-Closed parameters and a replanning interval of `replan_every` steps (clamped to 1 …= 5, i.e.
@@ -195,7 +207,7 @@ impl PdmClosedExpert {
             replan_every: replan_every.clamp(1, 5),
             plan: Vec::new(),
             taken: 0,
-            planned_for: (None, Vec::new()),
+            planned_for: (None, Vec::new(), false),
             planned_lane_change: false,
             state: None,
             stats: PdmExpertStats::default(),
@@ -293,9 +305,36 @@ impl PdmClosedExpert {
             route_lane_ids: route_lanes.iter().map(|id| id.to_string()).collect(),
             centerline: self.centerline(map, view.ego.speed),
             speed_limit_mps: Some(self.speed_limit(map, d)),
-            objects: view.bodies.iter().filter(|b| b.center.distance(center) <= MAP_RADIUS).map(tracked).collect(),
+            objects: view
+                .bodies
+                .iter()
+                .filter(|b| b.center.distance(center) <= MAP_RADIUS)
+                .map(tracked)
+                .chain(self.stop_box(map, d))
+                .collect(),
             red_lane_connectors: red.iter().map(|id| id.to_string()).collect(),
         }
+    }
+
+    /// A crosswalk stop inside a connector (no connector to turn red) as a virtual barrier across the lane, its
+    /// near face [`STOP_BOX_AHEAD`] beyond the stop point, so that PDM-Closed's IDM (which keeps a metre to its
+    /// leader) comes to rest at about the stop point.
+    fn stop_box(&self, map: &SimMap, d: &Decision) -> Option<TrackedObject> {
+        let stop = d.stop.filter(|_| crosswalk_stop(d))?;
+        let (path, s, _) = self.rule.path();
+        let depth = 0.5;
+        let at = path_pose(map, path, s + PACIFICA.front_length + stop.max(0.0) + STOP_BOX_AHEAD + depth / 2.0, 0.0);
+        Some(TrackedObject {
+            token: "stop-box".to_string(),
+            kind: drivestack_pdm::cache::AgentType::Barrier,
+            x: at.x,
+            y: at.y,
+            heading: at.heading,
+            length: depth,
+            width: 3.0,
+            vx: 0.0,
+            vy: 0.0,
+        })
     }
 
     /// Runs PDM-Closed; false when it cannot plan.
@@ -306,7 +345,7 @@ impl PdmClosedExpert {
                 self.stats.plans += 1;
                 self.plan = out.simulated.into_iter().nth(out.best).unwrap_or_default();
                 self.taken = 0;
-                self.planned_for = (d.stop_connector, d.red_ahead.clone());
+                self.planned_for = (d.stop_connector, d.red_ahead.clone(), crosswalk_stop(d));
                 self.planned_lane_change = self.rule.lane_change().is_some();
                 self.plan.len() >= 2
             }
@@ -316,6 +355,11 @@ impl PdmClosedExpert {
             }
         }
     }
+}
+
+/// Whether the decision stops the ego before a crosswalk along a connector, not at a connector's entry.
+fn crosswalk_stop(d: &Decision) -> bool {
+    d.stop.is_some() && d.stop_connector.is_none()
 }
 
 /// A body as PDM-Closed's tracked object (box centre, global velocity; static objects have none).
@@ -350,6 +394,7 @@ impl EgoDriver for PdmClosedExpert {
             || self.taken >= self.replan_every
             || self.planned_for.0 != d.stop_connector
             || self.planned_for.1 != d.red_ahead
+            || self.planned_for.2 != crosswalk_stop(&d)
             || self.planned_lane_change != self.rule.lane_change().is_some();
         if stale && !self.replan(view, &d, &state) {
             self.stats.fallback_steps += 1;
