@@ -1,7 +1,7 @@
 //! Generates a world, applies the scene filter and scores the baselines on the filtered test split, in
 //! memory: `cargo run --release -p drivestack-world --example benchmark_probe -- LOGS SEED`. Diagnostics, by
 //! environment variable: `PROBE_SPLITS` (filter and score every split, not only test: more scenes, less noise),
-//! `PROBE_ALL` (statistics of every simulated scene), `PROBE_ROWS` (the test scenes the
+//! `PROBE_V1` (the expert's v1 sub-scores and its comfort failures), `PROBE_LABELS` (filter off; the test scenes whose expert plan breaks a multiplier), `PROBE_ALL` (statistics of every simulated scene), `PROBE_ROWS` (the test scenes the
 //! expert scores below 0.9 on), `PROBE_HARD` (scenes whose ego brakes or accelerates beyond 6 m/s², with the
 //! history around it), `PROBE_ROUTES` (each log's route and the turns out of its first roadblock).
 
@@ -18,6 +18,12 @@ fn main() {
     let every_split = std::env::var_os("PROBE_SPLITS").is_some();
     if every_split {
         cfg.filter.train = true;
+    }
+    let labels = std::env::var_os("PROBE_LABELS").is_some();
+    if labels {
+        cfg.filter.cv_pdms_max = 1.0;
+        cfg.filter.drop_expert_label_errors = false;
+        cfg.filter.stationary_share = 1.0;
     }
     let t = std::time::Instant::now();
     let mut world = generate_world(&cfg, seed, logs, |_| {}).expect("generates");
@@ -88,6 +94,57 @@ fn main() {
     for s in &scores {
         let m = s.summary();
         println!("{:<18} {:?} pdms {:?}", s.planner, m.means, m.pdms_v1);
+    }
+    if labels {
+        // Which multiplier the expert's own plan breaks, per situation of the scene.
+        for ((row, scene), _) in scores[0].rows.iter().zip(&set.scenes).zip(0..) {
+            let Some(v2) = &row.v2 else { continue };
+            let r = &v2.raw;
+            if r.nc < 1.0 || r.dac < 1.0 || r.ddc < 1.0 || r.tlc < 1.0 {
+                let sit: Vec<&str> = scene.situations.iter().map(|s| s.name()).collect();
+                println!(
+                    "label error {} nc {} dac {} ddc {} tlc {} v {:.1} {:?}",
+                    row.token,
+                    r.nc,
+                    r.dac,
+                    r.ddc,
+                    r.tlc,
+                    scene.current_frame().ego.velocity.x,
+                    sit
+                );
+            }
+        }
+    }
+    if std::env::var_os("PROBE_V1").is_some() {
+        // The expert's v1 sub-scores (PDMS = NC·DAC·(5·EP + 5·TTC + 2·C)/12), with the comfort failures listed.
+        let (mut n, mut sum) = (0usize, [0.0f64; 6]);
+        for scene in &set.scenes {
+            let map = &set.maps[&scene.map_name];
+            let Ok(cache) = drivestack_pdm::MetricCache::from_scene(scene, map) else { continue };
+            if !cache.has_v1_horizon() {
+                continue;
+            }
+            let Ok(prepared) = drivestack_pdm::PreparedCache::new(&cache) else { continue };
+            let Ok(r) = prepared.score_v1(&cache.trajectory) else { continue };
+            n += 1;
+            for (k, x) in [r.nc, r.dac, r.ttc, r.c, r.ep, r.pdms].into_iter().enumerate() {
+                sum[k] += x;
+            }
+            if r.c < 1.0 {
+                let f = scene.current_frame();
+                let sit: Vec<&str> = scene.situations.iter().map(|s| s.name()).collect();
+                let acc: Vec<String> = scene.frames[scene.current_index()..]
+                    .iter()
+                    .map(|fr| format!("{:.1}", fr.ego.acceleration.x))
+                    .collect();
+                println!(
+                    "v1 comfort fail {} v {:.1} a {:.1} future a {:?} {:?}",
+                    scene.token, f.ego.velocity.x, f.ego.acceleration.x, acc, sit
+                );
+            }
+        }
+        let m: Vec<String> = sum.iter().map(|x| format!("{:.3}", x / n.max(1) as f64)).collect();
+        println!("expert v1 over {n}: nc dac ttc c ep pdms = {m:?}");
     }
     // The expert's mean EP and EPDMS per situation (a scene counts for each of its situations).
     let mut by: std::collections::BTreeMap<&str, (usize, f64, f64)> = Default::default();

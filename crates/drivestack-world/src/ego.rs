@@ -687,3 +687,132 @@ impl EgoDriver for RuleBasedExpert {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::sim_map;
+    use crate::roadnet::{generate_map, MapConfig};
+    use drivestack_scene::{AgentKind, Point2};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn map(seed: u64) -> SimMap {
+        let gm = generate_map(&MapConfig::default(), "m", &mut ChaCha8Rng::seed_from_u64(seed)).expect("map");
+        sim_map(&gm)
+    }
+
+    fn walker(at: Point2) -> Body {
+        Body {
+            id: 9,
+            kind: AgentKind::Pedestrian,
+            center: at,
+            heading: 0.0,
+            length: 0.6,
+            width: 0.6,
+            velocity: Point2::default(),
+            height: 1.7,
+            pedestrian: true,
+            lane: None,
+        }
+    }
+
+    /// The ego waits for a walker on the far-side crosswalk of a turn just before that crosswalk (no connector
+    /// turned into a virtual red light), and at the entry for a walker on a crosswalk at the entry.
+    #[test]
+    fn walkers_stop_the_ego_before_their_crosswalk() {
+        let map = map(3);
+        let claimed = BTreeMap::new();
+        let (mut far, mut near) = (0, 0);
+        for c in map.pieces().iter().filter(|p| p.is_connector && !p.crosswalks.is_empty()) {
+            let Some(&lane) = c.prev.first() else { continue };
+            let Some(&after) = c.next.first() else { continue };
+            let l = map.p(lane);
+            let green =
+                (0..240).map(|i| i as f64 * 0.5).find(|t| map.light(c.id, *t).is_none_or(|s| s == LightState::Green));
+            let Some(t) = green.filter(|_| l.length > 40.0) else { continue };
+            let route = [l.block, c.block, map.p(after).block];
+            let s = l.length - 25.0;
+            let pose = path_pose(&map, &[lane], s, 0.0);
+            for &(_, s_in, s_out) in &c.crosswalks {
+                let bodies = [walker(c.baseline.interpolate((s_in + s_out) / 2.0).position())];
+                let view = WorldView {
+                    t,
+                    map: &map,
+                    ego: EgoState { pose, speed: 0.0, acceleration: 0.0 },
+                    bodies: &bodies,
+                    route: &route,
+                    claimed: &claimed,
+                };
+                let mut ego = RuleBasedExpert::new(1.0);
+                ego.start(&view);
+                if ego.path.first() != Some(&lane) {
+                    continue;
+                }
+                let d = ego.decide(&view).expect("a path");
+                let to_entry = l.length - (s + PACIFICA.front_length);
+                let stop = d.stop.expect("the ego stops for the walker");
+                if s_in > FAR_CROSSWALK {
+                    assert!((stop - (to_entry + s_in - CROSSWALK_MARGIN)).abs() < 1e-6, "{stop} {to_entry} {s_in}");
+                    assert_eq!(d.stop_connector, None);
+                    far += 1;
+                } else {
+                    assert!((stop - (to_entry - STOP_MARGIN)).abs() < 1e-6, "{stop} {to_entry}");
+                    assert_eq!(d.stop_connector, Some(c.id));
+                    near += 1;
+                }
+                // Without the walker the way is free.
+                let free = WorldView { bodies: &[], ..view };
+                assert_eq!(ego.decide(&free).expect("a path").stop, None);
+            }
+        }
+        assert!(far > 0 && near > 0, "far-side {far}, entry {near} crosswalks tried");
+    }
+
+    /// A vehicle holding a conflicting connector stops the ego until its rear has left the conflict zone.
+    #[test]
+    fn a_claim_blocks_until_its_holder_has_left_the_conflict_zone() {
+        let map = map(3);
+        let mut tried = 0;
+        for c in map.pieces().iter().filter(|p| p.is_connector) {
+            for x in map.ego_conflicts(c.id) {
+                let other = map.p(x);
+                let end = conflict_zone_end(c, other);
+                let length = 4.5;
+                let past = end + CONFLICT_CLEAR + 0.5 + length / 2.0;
+                if past > other.length {
+                    continue;
+                }
+                let holder = |station: f64| Body {
+                    id: 7,
+                    kind: AgentKind::Vehicle,
+                    center: other.baseline.interpolate(station).position(),
+                    heading: other.baseline.interpolate(station).heading,
+                    length,
+                    width: 1.9,
+                    velocity: Point2::default(),
+                    height: 1.6,
+                    pedestrian: false,
+                    lane: Some(x),
+                };
+                let claimed: BTreeMap<MapId, Vec<u32>> = [(x, vec![7])].into_iter().collect();
+                let claimed_with = |bodies: &[Body]| {
+                    WorldView {
+                        t: 0.0,
+                        map: &map,
+                        ego: EgoState { pose: Pose2::IDENTITY, speed: 0.0, acceleration: 0.0 },
+                        bodies,
+                        route: &[],
+                        claimed: &claimed,
+                    }
+                    .conflict_claimed(c.id)
+                };
+                assert!(claimed_with(&[holder(length / 2.0)]), "entering holder");
+                assert!(!claimed_with(&[holder(past)]), "holder past the zone");
+                assert!(claimed_with(&[]), "a holder out of sight counts");
+                tried += 1;
+            }
+        }
+        assert!(tried > 10, "{tried} conflicts tried");
+    }
+}
