@@ -118,7 +118,10 @@ fn main() {
     if std::env::var_os("PROBE_V1").is_some() {
         // The expert's v1 sub-scores (PDMS = NC·DAC·(5·EP + 5·TTC + 2·C)/12), with the comfort failures listed.
         let (mut n, mut sum) = (0usize, [0.0f64; 6]);
-        for scene in &set.scenes {
+        // v1 EP of the expert split by whether the PDM-Closed reference breaks TLC or DDC (v2 drops such a
+        // reference from the EP normaliser, v1 keeps it): (scenes, sum of EP) for (clean, breaking).
+        let mut by_ref = [(0usize, 0.0f64); 2];
+        for (scene, pdm) in set.scenes.iter().zip(&scores[2].rows) {
             let map = &set.maps[&scene.map_name];
             let Ok(cache) = drivestack_pdm::MetricCache::from_scene(scene, map) else { continue };
             if !cache.has_v1_horizon() {
@@ -127,6 +130,9 @@ fn main() {
             let Ok(prepared) = drivestack_pdm::PreparedCache::new(&cache) else { continue };
             let Ok(r) = prepared.score_v1(&cache.trajectory) else { continue };
             n += 1;
+            let breaks = pdm.v2.as_ref().is_some_and(|v| v.raw.tlc < 1.0 || v.raw.ddc < 1.0);
+            by_ref[breaks as usize].0 += 1;
+            by_ref[breaks as usize].1 += r.ep;
             for (k, x) in [r.nc, r.dac, r.ttc, r.c, r.ep, r.pdms].into_iter().enumerate() {
                 sum[k] += x;
             }
@@ -145,6 +151,10 @@ fn main() {
         }
         let m: Vec<String> = sum.iter().map(|x| format!("{:.3}", x / n.max(1) as f64)).collect();
         println!("expert v1 over {n}: nc dac ttc c ep pdms = {m:?}");
+        for (k, (c, ep)) in by_ref.iter().enumerate() {
+            let what = if k == 0 { "keeps TLC and DDC" } else { "breaks TLC or DDC" };
+            println!("  PDM-Closed {what}: {c} scenes, expert v1 EP {:.3}", ep / (*c).max(1) as f64);
+        }
     }
     // The expert's mean EP and EPDMS per situation (a scene counts for each of its situations).
     let mut by: std::collections::BTreeMap<&str, (usize, f64, f64)> = Default::default();
