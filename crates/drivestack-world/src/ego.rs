@@ -58,26 +58,26 @@ impl WorldView<'_> {
     }
 }
 
-/// Distance (m) between the baselines of two connectors within which they conflict for the ego (the
-/// simulated map's ego conflict distance).
-const CONFLICT_REACH: f64 = 4.5;
+/// Distance (m) between the baselines of two connectors within which they conflict for the ego.
+const CONFLICT_REACH: f64 = crate::simmap::EGO_CONFLICT_DISTANCE;
 /// Margin (m) past the conflict zone that a holder's rear must have reached before the ego ignores it.
 const CONFLICT_CLEAR: f64 = 1.0;
 
-/// The last station of `other` whose baseline comes within [`CONFLICT_REACH`] of `ego`'s: where the conflict
-/// zone ends on `other` (its end when the two end in the same lane, or when none comes that near).
+/// The last station of `other` whose baseline comes within [`CONFLICT_REACH`] of `ego`'s (sampled every half
+/// metre, its end included): where the conflict zone ends on `other` (its end when the two end in the same
+/// lane, or when none comes that near).
 fn conflict_zone_end(ego: &Piece, other: &Piece) -> f64 {
     if ego.next.iter().any(|n| other.next.contains(n)) {
         return other.length;
     }
     let mut end: Option<f64> = None;
-    let mut st = 0.0;
-    while st <= other.length {
+    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
+    for i in 0..=samples {
+        let st = other.length * i as f64 / samples as f64;
         let p = other.baseline.interpolate(st).position();
         if ego.baseline.project(p).point.distance(p) < CONFLICT_REACH {
             end = Some(st);
         }
-        st += 1.0;
     }
     end.unwrap_or(other.length)
 }
@@ -235,8 +235,8 @@ const CROSSING_LOOKAHEAD_S: f64 = 2.5;
 /// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] of the connector's
 /// baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
 /// elsewhere on the crosswalk (the far lanes) do not stop the ego; a walker who later steps into its corridor
-/// still does, through the corridor check. Crosswalks that begin before `from` (stations the front has passed)
-/// are not looked at.
+/// still does, through the corridor check. Crosswalks that begin before station `from` (where the ego's front
+/// is) are not looked at.
 fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId, from: f64) -> Option<f64> {
     let piece = view.map.p(c);
     piece
@@ -482,6 +482,8 @@ impl RuleBasedExpert {
                 hit = nearest_in_corridor(map, &self.path, &corridor, EGO_ID, view.bodies.iter(), origin);
             }
         }
+        // A lane change to pass moves the ego onto another piece: its front's station there.
+        let front = self.s + PACIFICA.front_length;
         // Stops: the first connector ahead whose entry the front has not crossed, or a crosswalk with walkers
         // in the ego's path further along it (or along the connector the ego is in): the ego waits just before
         // that crosswalk, as PDM-Closed (the scorer's progress reference) would, not at the connector's entry.
@@ -495,8 +497,9 @@ impl RuleBasedExpert {
                 break;
             }
             if p.is_connector && (k == 0 || d <= -0.05) {
-                // Inside this connector: only the crosswalks ahead of the front can stop the ego here.
-                if let Some(s_in) = walkers_on_crosswalks(view, *id, -d + CROSSWALK_MARGIN) {
+                // Inside this connector: only the crosswalks the front has not reached can stop the ego here (a
+                // stop point the front has just passed is negative: the ego holds where it is).
+                if let Some(s_in) = walkers_on_crosswalks(view, *id, -d - 0.05) {
                     stop = Some(d + s_in - CROSSWALK_MARGIN);
                     break;
                 }
@@ -764,6 +767,34 @@ mod tests {
                 // Without the walker the way is free.
                 let free = WorldView { bodies: &[], ..view };
                 assert_eq!(ego.decide(&free).expect("a path").stop, None);
+                if s_in <= FAR_CROSSWALK {
+                    continue;
+                }
+                // Inside the connector: the front 5 m before its stop point, just past it (the ego holds), and on
+                // the crosswalk.
+                for (front_at, expected) in [
+                    (s_in - CROSSWALK_MARGIN - 5.0, Some(5.0)),
+                    (s_in - CROSSWALK_MARGIN + 0.2, Some(-0.2)),
+                    (s_in + 0.5, None),
+                ] {
+                    let rear = front_at - PACIFICA.front_length;
+                    let view =
+                        WorldView { ego: EgoState { pose: path_pose(&map, &[c.id], rear, 0.0), ..view.ego }, ..view };
+                    let mut inside = RuleBasedExpert::new(1.0);
+                    inside.path = vec![c.id, after];
+                    inside.s = rear;
+                    inside.initialized = true;
+                    let d = inside.decide(&view).expect("a path");
+                    match expected {
+                        Some(e) => {
+                            let stop = d.stop.expect("the ego waits inside the connector");
+                            assert!((stop - e).abs() < 1e-6, "front at {front_at}: stop {stop}, expected {e}");
+                            assert_eq!(d.stop_connector, None);
+                        }
+                        // On the crosswalk itself the walker is the corridor's business, not a stop point's.
+                        None => assert_eq!(d.stop, None, "front at {front_at}"),
+                    }
+                }
             }
         }
         assert!(far > 0 && near > 0, "far-side {far}, entry {near} crosswalks tried");
@@ -808,8 +839,14 @@ mod tests {
                     .conflict_claimed(c.id)
                 };
                 assert!(claimed_with(&[holder(length / 2.0)]), "entering holder");
+                assert!(claimed_with(&[holder(end + CONFLICT_CLEAR - 0.3 + length / 2.0)]), "holder in the zone");
                 assert!(!claimed_with(&[holder(past)]), "holder past the zone");
                 assert!(claimed_with(&[]), "a holder out of sight counts");
+                // The zone is where the baselines come near: just past its end they are apart.
+                let p = other.baseline.interpolate((end + 0.6).min(other.length)).position();
+                if end + 0.6 < other.length {
+                    assert!(c.baseline.project(p).point.distance(p) >= CONFLICT_REACH - 0.2, "zone end {end}");
+                }
                 tried += 1;
             }
         }

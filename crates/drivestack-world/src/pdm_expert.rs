@@ -10,7 +10,9 @@
 //!    crosswalk (at the connector's entry, or before a crosswalk further along it). PDM-Closed alone does not
 //!    yield at intersections; the rule layer does.
 //! 2. **PDM-Closed plans within those decisions** every [`PdmClosedExpert::replan_every`] steps (default
-//!    [`DEFAULT_REPLAN_EVERY`] = 0.5 s, and at once whenever a decision changes) from what the world knows now: the ego state (with the steering and yaw rate
+//!    [`DEFAULT_REPLAN_EVERY`] = 0.5 s; at once when the stop connector, the red lights ahead, a crosswalk
+//!    stop or a lane change come or go, and after the braking cap or the guard acted) from what the world
+//!    knows now: the ego state (with the steering and yaw rate
 //!    of the tracked plan), the drivable map within 100 m, the route lanes, a centerline along the rule layer's
 //!    lane path (shifted by the lane change under way, so a lane change is a smooth reference), the current
 //!    boxes and velocities of every body within 100 m, and as red lights the connectors ahead that are red
@@ -52,9 +54,16 @@ const CURVE_DECEL: f64 = 1.5;
 /// follows a least-squares velocity profile that lags the IDM proposal over the first second, so an ego that
 /// replans every step keeps repeating that first 0.1 s and accelerates at ~1 m/s² where the scorer's one-shot
 /// reference reaches ~1.4. Measured on 20-log worlds (seed 11, every split filtered): the expert's EP 0.762 at
-/// 1 step, 0.788 at 3, 0.808 at 5; 10 and 20 steps gain nothing more (0.813, 0.815) and 10 left the drivable
-/// area. Emergencies do not wait for the next plan: the braking cap and the guard act at every step.
+/// 1 step, 0.788 at 3, 0.808 at 5; a build allowing 10 and 20 steps gained nothing more (0.813, 0.815), and
+/// at 10 the ego left the drivable area, hence the limit of 5. Emergencies do not wait for the next plan: the
+/// braking cap and the guard act at every step.
 pub const DEFAULT_REPLAN_EVERY: usize = 5;
+/// The IDM acceleration limit of the expert's PDM-Closed proposals (m/s²; navsim's PDM-Closed, the scorer's
+/// reference, uses 1.5). The tracked plan realises about 0.7 of it in its first half second (see
+/// [`DEFAULT_REPLAN_EVERY`]), so 2.0 starts the ego at about the 1.4 m/s² the one-shot reference reaches, within
+/// the comfort bound of 2.4. Measured on a 50-log world (seed 1, every split filtered, ~1,050 scenes): expert
+/// EPDMS 0.933 → 0.945, PDMS 0.911 → 0.934, HC 0.970 → 0.982, safety counters zero.
+pub const EXPERT_ACCEL_MAX: f64 = 2.0;
 /// How far beyond a crosswalk stop point the virtual stop box begins (m).
 const STOP_BOX_AHEAD: f64 = 0.5;
 /// Clearance the guard keeps to the nearest body in the corridor (m).
@@ -193,9 +202,11 @@ pub struct PdmClosedExpert {
 
 impl PdmClosedExpert {
     /// `speed_factor` (clamped to [0.8, 1]) scales the speed limit, as for [`RuleBasedExpert::new`]; navsim's
-    /// metric-cache PDM-Closed parameters; replanning every [`DEFAULT_REPLAN_EVERY`] steps.
+    /// metric-cache PDM-Closed parameters except the acceleration limit ([`EXPERT_ACCEL_MAX`]); replanning every
+    /// [`DEFAULT_REPLAN_EVERY`] steps.
     pub fn new(speed_factor: f64) -> Self {
-        Self::with_config(speed_factor, PdmClosedConfig::default(), DEFAULT_REPLAN_EVERY)
+        let config = PdmClosedConfig { accel_max: EXPERT_ACCEL_MAX, ..PdmClosedConfig::default() };
+        Self::with_config(speed_factor, config, DEFAULT_REPLAN_EVERY)
     }
 
     /// With PDM-Closed parameters and a replanning interval of `replan_every` steps (clamped to 1 …= 5, i.e.

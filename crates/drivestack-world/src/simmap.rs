@@ -97,7 +97,7 @@ const LATERAL_ACCEL: f64 = 2.0;
 const CONFLICT_DISTANCE: f64 = 3.2;
 /// The ego keeps a wider berth: connectors of other movements whose baselines come within this distance of its
 /// own conflict with it (its front corners swing out in turns).
-const EGO_CONFLICT_DISTANCE: f64 = 4.5;
+pub(crate) const EGO_CONFLICT_DISTANCE: f64 = 4.5;
 
 impl SimMap {
     pub fn new(input: MapInput) -> Self {
