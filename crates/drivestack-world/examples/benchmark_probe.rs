@@ -69,6 +69,35 @@ fn main() {
             }
         }
     }
+    for (i, l) in world.logs.iter().enumerate() {
+        let v = &l.violations;
+        if v.ego_collisions + v.ego_off_drivable + v.ego_red_light_entries + v.agent_collisions > 0 {
+            println!("log {i} {} violations {v:?}", l.log_name);
+            let map = Map::new(world.maps[l.map_index].clone());
+            for sc in &l.scenes {
+                let ci = sc.current_index();
+                let fp = sc.ego_footprint(ci);
+                let off: Vec<usize> =
+                    fp.corners().iter().enumerate().filter(|(_, c)| !map.is_drivable(**c)).map(|(k, _)| k).collect();
+                if !off.is_empty() {
+                    let f = sc.current_frame();
+                    let sit: Vec<&str> = sc.situations.iter().map(|s| s.name()).collect();
+                    println!(
+                        "  off {} corners {:?} v {:.1} a {:.1} ay {:.2} pos ({:.1},{:.1}) h {:.2} {:?}",
+                        sc.token,
+                        off,
+                        f.ego.velocity.x,
+                        f.ego.acceleration.x,
+                        f.ego.acceleration.y,
+                        f.ego.pose.x,
+                        f.ego.pose.y,
+                        f.ego.pose.heading,
+                        sit
+                    );
+                }
+            }
+        }
+    }
     let report = apply_filter(&mut world, &cfg, seed);
     println!("{n_before} scenes simulated in {sim_s:.1} s; events {ev:?}; violations {:?}", world.violations());
     println!("{report:?}");

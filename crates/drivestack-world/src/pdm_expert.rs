@@ -58,12 +58,6 @@ const CURVE_DECEL: f64 = 1.5;
 /// at 10 the ego left the drivable area, hence the limit of 5. Emergencies do not wait for the next plan: the
 /// braking cap and the guard act at every step.
 pub const DEFAULT_REPLAN_EVERY: usize = 5;
-/// The IDM acceleration limit of the expert's PDM-Closed proposals (m/s²; navsim's PDM-Closed, the scorer's
-/// reference, uses 1.5). The tracked plan realises about 0.7 of it in its first half second (see
-/// [`DEFAULT_REPLAN_EVERY`]), so 2.0 starts the ego at about the 1.4 m/s² the one-shot reference reaches, within
-/// the comfort bound of 2.4. Measured on a 50-log world (seed 1, every split filtered, ~1,050 scenes): expert
-/// EPDMS 0.933 → 0.945, PDMS 0.911 → 0.934, HC 0.970 → 0.982, safety counters zero.
-pub const EXPERT_ACCEL_MAX: f64 = 2.0;
 /// How far beyond a crosswalk stop point the virtual stop box begins (m).
 const STOP_BOX_AHEAD: f64 = 0.5;
 /// Clearance the guard keeps to the nearest body in the corridor (m).
@@ -202,11 +196,9 @@ pub struct PdmClosedExpert {
 
 impl PdmClosedExpert {
     /// `speed_factor` (clamped to [0.8, 1]) scales the speed limit, as for [`RuleBasedExpert::new`]; navsim's
-    /// metric-cache PDM-Closed parameters except the acceleration limit ([`EXPERT_ACCEL_MAX`]); replanning every
-    /// [`DEFAULT_REPLAN_EVERY`] steps.
+    /// metric-cache PDM-Closed parameters; replanning every [`DEFAULT_REPLAN_EVERY`] steps.
     pub fn new(speed_factor: f64) -> Self {
-        let config = PdmClosedConfig { accel_max: EXPERT_ACCEL_MAX, ..PdmClosedConfig::default() };
-        Self::with_config(speed_factor, config, DEFAULT_REPLAN_EVERY)
+        Self::with_config(speed_factor, PdmClosedConfig::default(), DEFAULT_REPLAN_EVERY)
     }
 
     /// With PDM-Closed parameters and a replanning interval of `replan_every` steps (clamped to 1 …= 5, i.e.
