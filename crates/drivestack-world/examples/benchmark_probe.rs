@@ -46,16 +46,7 @@ fn main() {
                 let sit: Vec<&str> = sc.situations.iter().map(|s| s.name()).collect();
                 println!("hard {} a {:.1} v {:.1} {:?}", sc.token, f.ego.acceleration.x, f.ego.velocity.x, sit);
                 for fr in &sc.frames[..=sc.current_index()] {
-                    let e = fr.ego.pose;
-                    let near: Vec<String> = fr
-                        .agents
-                        .iter()
-                        .filter_map(|a| {
-                            let r = e.inverse_transform_point(a.pose.position());
-                            (r.x > -2.0 && r.x < 15.0 && r.y.abs() < 4.0)
-                                .then(|| format!("{:?}@({:.1},{:.1}) v{:.1}", a.kind, r.x, r.y, a.velocity.norm()))
-                        })
-                        .collect();
+                    let near = nearby(fr, 15.0, 4.0);
                     let red: Vec<_> =
                         fr.traffic_lights.iter().map(|t| format!("{}:{:?}", t.lane_connector_id, t.state)).collect();
                     println!(
@@ -229,16 +220,7 @@ fn main() {
                 );
                 if std::env::var_os("PROBE_FUTURE").is_some() && f.ego.velocity.x < 0.5 {
                     for fr in &scene.frames[scene.current_index()..] {
-                        let e = fr.ego.pose;
-                        let near: Vec<String> = fr
-                            .agents
-                            .iter()
-                            .filter_map(|a| {
-                                let r = e.inverse_transform_point(a.pose.position());
-                                (r.x > -2.0 && r.x < 25.0 && r.y.abs() < 6.0)
-                                    .then(|| format!("{:?}@({:.1},{:.1}) v{:.1}", a.kind, r.x, r.y, a.velocity.norm()))
-                            })
-                            .collect();
+                        let near = nearby(fr, 25.0, 6.0);
                         println!(
                             "   v {:.2} a {:.2} lights {} near {:?}",
                             fr.ego.velocity.x,
@@ -251,6 +233,20 @@ fn main() {
             }
         }
     }
+}
+
+/// The agents of a frame from 2 m behind to `ahead` m ahead of the ego and within `side` m of its axis, with their
+/// ego-frame position and speed.
+fn nearby(fr: &drivestack_scene::Frame, ahead: f64, side: f64) -> Vec<String> {
+    let e = fr.ego.pose;
+    fr.agents
+        .iter()
+        .filter_map(|a| {
+            let r = e.inverse_transform_point(a.pose.position());
+            (r.x > -2.0 && r.x < ahead && r.y.abs() < side)
+                .then(|| format!("{:?}@({:.1},{:.1}) v{:.1}", a.kind, r.x, r.y, a.velocity.norm()))
+        })
+        .collect()
 }
 
 #[allow(dead_code)]
