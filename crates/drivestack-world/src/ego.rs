@@ -8,7 +8,7 @@
 use crate::motion::{
     lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
 };
-use crate::simmap::{off_tracking, path_pose, project, Piece, SimMap};
+use crate::simmap::{off_tracking, path_pose, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -44,11 +44,10 @@ impl WorldView<'_> {
     /// zone (it is leaving the intersection, or ahead of the ego in the lane both merge into) no longer stands
     /// in the ego's way, and PDM-Closed (the scorer's progress reference) would not wait for it either.
     pub fn conflict_claimed(&self, connector: MapId) -> bool {
-        let ego_piece = self.map.p(connector);
         self.map.ego_conflicts(connector).any(|c| {
             let Some(holders) = self.claimed.get(&c).filter(|v| !v.is_empty()) else { return false };
             let other = self.map.p(c);
-            let zone_end = conflict_zone_end(ego_piece, other);
+            let zone_end = self.map.conflict_zone_end(connector, c);
             holders.iter().any(|id| {
                 let Some(b) = self.bodies.iter().find(|b| b.id == *id) else { return true };
                 let rear = project(other, b.center).station - b.length / 2.0;
@@ -58,29 +57,8 @@ impl WorldView<'_> {
     }
 }
 
-/// Distance (m) between the baselines of two connectors within which they conflict for the ego.
-const CONFLICT_REACH: f64 = crate::simmap::EGO_CONFLICT_DISTANCE;
 /// Margin (m) past the conflict zone that a holder's rear must have reached before the ego ignores it.
 const CONFLICT_CLEAR: f64 = 1.0;
-
-/// The last station of `other` whose baseline comes within [`CONFLICT_REACH`] of `ego`'s (sampled every half
-/// metre, its end included): where the conflict zone ends on `other` (its end when the two end in the same
-/// lane, or when none comes that near).
-fn conflict_zone_end(ego: &Piece, other: &Piece) -> f64 {
-    if ego.next.iter().any(|n| other.next.contains(n)) {
-        return other.length;
-    }
-    let mut end: Option<f64> = None;
-    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
-    for i in 0..=samples {
-        let st = other.length * i as f64 / samples as f64;
-        let p = other.baseline.interpolate(st).position();
-        if ego.baseline.project(p).point.distance(p) < CONFLICT_REACH {
-            end = Some(st);
-        }
-    }
-    end.unwrap_or(other.length)
-}
 
 /// A driver of the ego. Called once per simulation step; returns the ego's state `dt` seconds later.
 pub trait EgoDriver: Send {
@@ -808,7 +786,7 @@ mod tests {
         for c in map.pieces().iter().filter(|p| p.is_connector) {
             for x in map.ego_conflicts(c.id) {
                 let other = map.p(x);
-                let end = conflict_zone_end(c, other);
+                let end = map.conflict_zone_end(c.id, x);
                 let length = 4.5;
                 let past = end + CONFLICT_CLEAR + 0.5 + length / 2.0;
                 if past > other.length {
@@ -845,7 +823,10 @@ mod tests {
                 // The zone is where the baselines come near: just past its end they are apart.
                 let p = other.baseline.interpolate((end + 0.6).min(other.length)).position();
                 if end + 0.6 < other.length {
-                    assert!(c.baseline.project(p).point.distance(p) >= CONFLICT_REACH - 0.2, "zone end {end}");
+                    assert!(
+                        c.baseline.project(p).point.distance(p) >= crate::simmap::EGO_CONFLICT_DISTANCE - 0.2,
+                        "zone end {end}"
+                    );
                 }
                 tried += 1;
             }

@@ -81,6 +81,8 @@ pub struct SimMap {
     index: BTreeMap<MapId, usize>,
     conflicts: BTreeMap<MapId, Vec<MapId>>,
     near_ego: BTreeMap<MapId, Vec<MapId>>,
+    /// (ego connector, conflicting connector) → where the conflict zone ends on the conflicting one.
+    zone_ends: BTreeMap<(MapId, MapId), f64>,
     signals: Box<dyn SignalTiming>,
     signalized: Vec<MapId>,
     pub crosswalks: Vec<Crosswalk>,
@@ -147,12 +149,22 @@ impl SimMap {
             map.layers.lane_connectors.iter().filter(|c| input.signals.is_signalized(c.id)).map(|c| c.id).collect();
         signalized.sort_unstable();
         let entries = map.layers.lanes.iter().filter(|l| l.incoming_connectors.is_empty()).map(|l| l.id).collect();
+        let piece = |id: &MapId| index.get(id).map(|&i| &pieces[i]);
+        let mut zone_ends = BTreeMap::new();
+        for (c, others) in conflicts.iter().chain(near_ego.iter()) {
+            for x in others {
+                if let (Some(a), Some(b)) = (piece(c), piece(x)) {
+                    zone_ends.insert((*c, *x), zone_end(a, b));
+                }
+            }
+        }
         Self {
             map,
             pieces,
             index,
             conflicts,
             near_ego,
+            zone_ends,
             signals: input.signals,
             signalized,
             crosswalks,
@@ -182,6 +194,15 @@ impl SimMap {
     pub fn ego_conflicts(&self, connector: MapId) -> impl Iterator<Item = MapId> + '_ {
         let near = self.near_ego.get(&connector).map(|v| v.as_slice()).unwrap_or(&[]);
         self.conflicts(connector).iter().chain(near.iter()).copied()
+    }
+    /// Where the conflict zone of ego connector `ego` with connector `other` ends on `other`: the last station
+    /// whose baseline comes within [`EGO_CONFLICT_DISTANCE`] of `ego`'s (`other`'s end when the two end in the
+    /// same lane or none comes that near). Computed once per conflicting pair when the map is built.
+    pub(crate) fn conflict_zone_end(&self, ego: MapId, other: MapId) -> f64 {
+        match self.zone_ends.get(&(ego, other)) {
+            Some(end) => *end,
+            None => zone_end(self.p(ego), self.p(other)),
+        }
     }
     /// The light of a connector at time `t` (None: no light).
     pub fn light(&self, connector: MapId, t: f64) -> Option<LightState> {
@@ -337,6 +358,22 @@ fn connector_conflicts(map: &Map, distance: f64, skip_same_block: bool) -> BTree
         v.sort_unstable();
     }
     out
+}
+
+/// See [`SimMap::conflict_zone_end`] (sampled every half metre along `other`, its end included).
+fn zone_end(ego: &Piece, other: &Piece) -> f64 {
+    if ego.next.iter().any(|n| other.next.contains(n)) {
+        return other.length;
+    }
+    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
+    (0..=samples)
+        .map(|i| other.length * i as f64 / samples as f64)
+        .filter(|st| {
+            let p = other.baseline.interpolate(*st).position();
+            ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
+        })
+        .last()
+        .unwrap_or(other.length)
 }
 
 /// A point projected onto a piece: station along it (extrapolated before its start and after its end along the
