@@ -39,7 +39,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 pub const RESOLVED_CONFIG: &str = "world.toml";
 
 /// Default photo size: 480 × 270 keeps NAVSIM's 16:9 at a quarter of 1920 × 1080 per side; photo shading cost
-/// grows with the pixel count (about 0.4 s per camera at 1920 × 1120).
+/// grows with the pixel count.
 pub const DEFAULT_PHOTO_SIZE: (u32, u32) = (480, 270);
 /// Default teacher size: RAP's 1920 × 1120 aspect at 512 px wide.
 pub const DEFAULT_TEACHER_SIZE: (u32, u32) = (512, 300);
@@ -91,7 +91,7 @@ impl ImageSet {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PhotoFormat {
-    /// JPEG at quality 90, as NAVSIM's sensor blobs: about 10× smaller than PNG on the photo style's noise.
+    /// JPEG at quality 90, as NAVSIM's sensor blobs: much smaller than PNG on the photo style's noise.
     Jpg,
     /// Lossless PNG.
     Png,
@@ -293,7 +293,7 @@ struct FrameJob<'a> {
     frame: &'a Frame,
 }
 
-/// Reused buffers of one rayon worker (fresh buffers per frame cost about 15× in page faults).
+/// Reused buffers of one rayon worker (fresh buffers per frame would fault in new pages every frame).
 #[derive(Default)]
 struct Renderers {
     photo: CameraRenderer,
@@ -625,7 +625,8 @@ mod tests {
 
     #[test]
     fn photo_seed_depends_on_the_frame_token_only() {
-        assert_eq!(photo_seed("00000000000000ab"), photo_seed("00000000000000ab"));
+        // A fixed value: every dataset's photo noise follows from it, so a change must be deliberate.
+        assert_eq!(photo_seed("00000000000000ab"), 0xc1eb_21fb_47d7_3b62);
         assert_ne!(photo_seed("00000000000000ab"), photo_seed("00000000000000ac"));
     }
 

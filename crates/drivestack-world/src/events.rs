@@ -8,6 +8,7 @@
 //! stop comfortably, then walk. Every staged event leaves the world safe for the expert: it is only set up
 //! where the expert has the room to stop or a next lane to pass in.
 
+use crate::ego::COMFORT_DECEL;
 use crate::motion::{dist2, lane_change_gap, Body, EGO_ID, LANE_HALF_WIDTH};
 use crate::sim::{PedMode, Pedestrian, Sim, StaticObject};
 use crate::simmap::{path_pose, project};
@@ -65,7 +66,7 @@ pub(crate) struct Events {
 const KINDS: [Kind; 5] = [Kind::BlockedLane, Kind::Cyclist, Kind::LeadBraking, Kind::CutIn, Kind::StepOut];
 
 /// Staged objects and pedestrians are removed once the ego is this far from them (beyond the farthest
-/// placement, 110 m ahead).
+/// placement: a step-out walker at most 100 m ahead of the front bumper).
 const FORGET_DISTANCE: f64 = 130.0;
 /// A waiting pedestrian whom the ego never reached leaves after this many seconds.
 const PED_PATIENCE_S: f64 = 40.0;
@@ -472,7 +473,7 @@ impl Sim<'_> {
         let along = (from - front).dot(pose.direction());
         let v = ego.state.speed;
         // Within the trigger distance, as long as the ego can still stop comfortably before the walker's line.
-        if along > step_out_trigger(v) || along < v * v / (2.0 * 3.0) + 6.0 {
+        if along > step_out_trigger(v) || along < v * v / (2.0 * COMFORT_DECEL) + 6.0 {
             return false;
         }
         // Other vehicles near the crossing line must be able to stop comfortably too (they see the walker in
@@ -483,7 +484,7 @@ impl Sim<'_> {
             let lon = rel.dot(dir.perp());
             let vb = b.velocity.norm();
             let toward = b.velocity.dot(rel) < 0.0;
-            let reach = b.length / 2.0 + if toward { vb * vb / (2.0 * 3.0) + vb * 0.5 + 4.0 } else { 3.0 };
+            let reach = b.length / 2.0 + if toward { vb * vb / (2.0 * COMFORT_DECEL) + vb * 0.5 + 4.0 } else { 3.0 };
             !(across > -3.0 && across < 16.0 && lon.abs() < reach)
         })
     }

@@ -32,8 +32,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 
-/// Ego speed below which a scene counts as stationary, m/s (the `stopped` situation's threshold).
-pub const STATIONARY_MPS: f64 = 0.2;
+/// Ego speed below which a scene counts as stationary, m/s (the benchmark card's threshold).
+pub use drivestack_pdm::benchmark::STATIONARY_SPEED_MPS as STATIONARY_MPS;
 
 /// A stationary scene whose expert plan ends within this distance stands still for the whole horizon, m.
 const START_M: f64 = 2.0;
@@ -130,7 +130,7 @@ pub fn apply_filter(world: &mut World, cfg: &WorldConfig, seed: u64) -> FilterRe
                 counts.before += 1;
                 match verdict {
                     Verdict::Keep { stationary: true } => stationary.push((li, si)),
-                    Verdict::Keep { stationary: false, .. } => moving += 1,
+                    Verdict::Keep { stationary: false } => moving += 1,
                     Verdict::ConstantVelocity => counts.dropped_constant_velocity += 1,
                     Verdict::LabelError => counts.dropped_label_error += 1,
                     Verdict::Unscorable => counts.dropped_unscorable += 1,
@@ -152,7 +152,7 @@ pub fn apply_filter(world: &mut World, cfg: &WorldConfig, seed: u64) -> FilterRe
             let mut si = 0;
             world.logs[i].scenes.retain(|_| {
                 let keep = match v[si] {
-                    Verdict::Keep { stationary: false, .. } => true,
+                    Verdict::Keep { stationary: false } => true,
                     Verdict::Keep { stationary: true, .. } => kept_stationary.contains(&(li, si)),
                     _ => false,
                 };

@@ -170,7 +170,7 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
 
     // Situations.
     let mut info = FrameInfo {
-        stopped: v < 0.2,
+        stopped: v < crate::filter::STATIONARY_MPS,
         speed: v,
         heading: pose.heading,
         position: pose.position(),

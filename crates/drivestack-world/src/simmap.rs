@@ -367,12 +367,12 @@ fn zone_end(ego: &Piece, other: &Piece) -> f64 {
     }
     let samples = (other.length / 0.5).ceil().max(1.0) as usize;
     (0..=samples)
+        .rev()
         .map(|i| other.length * i as f64 / samples as f64)
-        .filter(|st| {
+        .find(|st| {
             let p = other.baseline.interpolate(*st).position();
             ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
         })
-        .last()
         .unwrap_or(other.length)
 }
 

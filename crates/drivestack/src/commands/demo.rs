@@ -11,10 +11,11 @@ use anyhow::{bail, Context, Result};
 use drivestack_pdm::baselines::EgoKnn;
 use drivestack_pdm::benchmark::{BenchmarkCard, BenchmarkError, BenchmarkInputs};
 use drivestack_pdm::V2Options;
-use drivestack_raster::{grid, render_camera, render_scene_bev, save_png, BevPlotOptions, CameraStyle};
+use drivestack_raster::{grid, render_camera, render_scene_bev, save_png, BevPlotOptions, CameraStyle, PhotoStyle};
 use drivestack_scene::dataset::{self, atomic_write, Dataset};
 use drivestack_scene::CameraName;
 use drivestack_scene::{Map, Scene, Situation};
+use drivestack_world::dataset::{log_weather, photo_seed};
 use drivestack_world::{summarize, write_world, WorldConfig};
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -147,13 +148,17 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         let _ = writeln!(report_md, "![{label}]({})\n", file.file_name().and_then(|f| f.to_str()).unwrap_or_default());
         images.push(image);
     }
-    // The first picked scene's front camera, as the teacher render (what Render-Teacher Alignment uses) and as
-    // the photo-style image the model sees.
+    // The first scene's front camera, as the teacher render (what Render-Teacher Alignment uses) and as the
+    // photo-style image the model sees, with the weather and noise seed the dataset writer gives that frame.
     if let Some(scene) = scenes.first() {
         if let (Some(map), Some(cam)) = (map_of(&scene.map_name), scene.camera(CameraName::F0)) {
             let size = (640, 373);
             let teacher = render_camera(scene, map, cam, &CameraStyle::Teacher(Default::default()), size, 0);
-            let photo = render_camera(scene, map, cam, &CameraStyle::Photo(Default::default()), size, args.seed);
+            let style = CameraStyle::Photo(PhotoStyle {
+                weather: Some(log_weather(args.seed, &scene.log_name)),
+                ..PhotoStyle::default()
+            });
+            let photo = render_camera(scene, map, cam, &style, size, photo_seed(&scene.current_frame().token));
             let file = out.join("teacher_vs_photo.png");
             save_png(&file, &grid(&[teacher, photo], 2, 8))?;
             println!("      {}", file.display());
