@@ -12,8 +12,8 @@
 //! 2. **PDM-Closed plans within those decisions** every [`PdmClosedExpert::replan_every`] steps (default
 //!    [`DEFAULT_REPLAN_EVERY`] = 0.5 s; at once when the stop connector, the red lights ahead, a crosswalk
 //!    stop or a lane change come or go, and after the braking cap or the guard acted) from what the world
-//!    knows now: the ego state (with the steering and yaw rate
-//!    of the tracked plan), the drivable map within 100 m, the route lanes, a centerline along the rule layer's
+//!    knows now: the ego state (with the steering and yaw rate of the tracked plan), the drivable map within
+//!    100 m, the route lanes, a centerline along the rule layer's
 //!    lane path (shifted by the lane change under way, so a lane change is a smooth reference), the current
 //!    boxes and velocities of every body within 100 m, and as red lights the connectors ahead that are red
 //!    *plus the connector the rule layer stops before* (a virtual stop line); a crosswalk stop along a
@@ -53,7 +53,8 @@ const CURVE_DECEL: f64 = 1.5;
 /// Steps between PDM-Closed runs by default (0.5 s at 10 Hz). PDM-Closed's tracked plan starts slowly: its LQR
 /// follows a least-squares velocity profile that lags the IDM proposal over the first second, so an ego that
 /// replans every step keeps repeating that first 0.1 s and accelerates at ~1 m/s² where the scorer's one-shot
-/// reference reaches ~1.4. Measured on 20-log worlds (seed 11, every split filtered): the expert's EP 0.762 at
+/// reference reaches ~1.4 (from the 4 s distances of both). Measured on 20-log worlds (seed 11, every split
+/// filtered, before the crosswalk and claim rules of the rule layer changed): the expert's EP 0.762 at
 /// 1 step, 0.788 at 3, 0.808 at 5; a build allowing 10 and 20 steps gained nothing more (0.813, 0.815), and
 /// at 10 the ego left the drivable area, hence the limit of 5. Emergencies do not wait for the next plan: the
 /// braking cap and the guard act at every step.
