@@ -302,6 +302,22 @@ struct Renderers {
     teacher_out: Vec<RgbImage>,
 }
 
+/// The one-frame scene the renderers draw for `frame` of `scene`: the frame alone (no history, no future), which
+/// makes its pictures independent of the scene the frame was taken from. The dataset writer renders every
+/// sensor image from it, and a trainer that renders a dataset without images in memory does the same.
+pub fn frame_scene(scene: &Scene, frame: &Frame) -> Scene {
+    Scene {
+        token: frame.token.clone(),
+        log_name: scene.log_name.clone(),
+        map_name: scene.map_name.clone(),
+        num_history_frames: 1,
+        num_future_frames: 0,
+        frames: vec![frame.clone()],
+        cameras: scene.cameras.clone(),
+        situations: Vec::new(),
+    }
+}
+
 /// The seed of a frame's photo noise: derived from the frame token alone, so that a frame looks the same
 /// whichever scene it is rendered for and however the work is split.
 pub fn photo_seed(frame_token: &str) -> u64 {
@@ -376,18 +392,7 @@ fn frame_images(
     r: &mut Renderers,
 ) -> Result<(FrameImages, usize, usize), WriteError> {
     let token = job.frame.token.as_str();
-    // A one-frame scene: the renderers draw the current frame only, and this makes the picture independent of
-    // which scene the frame was taken from.
-    let scene = Scene {
-        token: token.to_string(),
-        log_name: job.log_name.to_string(),
-        map_name: job.scene.map_name.clone(),
-        num_history_frames: 1,
-        num_future_frames: 0,
-        frames: vec![job.frame.clone()],
-        cameras: job.scene.cameras.clone(),
-        situations: Vec::new(),
-    };
+    let scene = frame_scene(job.scene, job.frame);
     let mut fi = FrameImages::default();
     let (mut written, mut reused) = (0, 0);
     let photo_style = CameraStyle::Photo(PhotoStyle { weather, ..PhotoStyle::default() });

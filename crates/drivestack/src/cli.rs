@@ -42,6 +42,14 @@ pub enum Command {
     /// Real NAVSIM data: import OpenScene logs, nuPlan maps and sensor blobs; build metric caches.
     #[command(subcommand)]
     Navsim(crate::commands::navsim::NavsimCommand),
+    /// Train the policy: `train sft` is stage 1 (SFT with Render-Teacher Alignment), resumable.
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Train(crate::commands::train::TrainCommand),
+    /// Evaluate a run's checkpoint on a dataset split next to the benchmark's baselines (EPDMS, PDMS and every
+    /// sub-score); writes eval.csv and eval.txt.
+    #[cfg(feature = "model")]
+    Eval(crate::commands::train::EvalArgs),
     /// Run the Qwen3-VL backbone on stored inputs or an image and a prompt (what Hugging Face computes).
     #[cfg(feature = "model")]
     #[command(subcommand)]

@@ -12,6 +12,8 @@ pub mod render;
 pub mod render_camera;
 pub mod score;
 pub mod tokenizer;
+#[cfg(feature = "model")]
+pub mod train;
 
 use crate::cli::{BenchCommand, Command, DatasetCommand, RenderCommand};
 use anyhow::Result;
@@ -33,6 +35,10 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Benchmark(a) => benchmark::run(&a),
         Command::Tokenizer(c) => tokenizer::run(&c),
         Command::Navsim(c) => navsim::run(&c),
+        #[cfg(feature = "model")]
+        Command::Train(c) => train::run(&c),
+        #[cfg(feature = "model")]
+        Command::Eval(a) => train::eval(&a),
         #[cfg(feature = "model")]
         Command::Inspect(c) => inspect::run(&c),
         #[cfg(feature = "model")]

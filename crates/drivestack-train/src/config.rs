@@ -1,0 +1,276 @@
+//! The stage-1 run configuration (`sft.toml`): every setting of a run, with the paper's numbers as defaults
+//! where it fixes them (§3.3, §4) and measured defaults for the from-scratch CPU presets.
+
+use serde::{Deserialize, Serialize};
+
+use crate::schedule::Schedule;
+
+/// The camera-token MSE of Table VI: off, unmasked (row e) or masked (row f, the paper's `L_mask`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MseMode {
+    /// No camera-token alignment.
+    Off,
+    /// Every camera token weighs 1.
+    Unmasked,
+    /// The paper's mask weights `w_k` (τ, γ).
+    Masked,
+}
+
+/// Where BEV information enters the decoder (Table VI rows a–c).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BevSwitch {
+    /// No BEV branch.
+    None,
+    /// BEV tokens in the input only.
+    Tokens,
+    /// BEV tokens and BEV DeepStack (the paper's default).
+    Deepstack,
+}
+
+/// The terms of `L_SFT` and their switches (paper §3.3; Table VI rows d–g).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// λ_meta, the weight of CE_m (1.0).
+    pub lambda_meta: f64,
+    /// λ_mask (0.02).
+    pub lambda_mask: f64,
+    /// λ_attn (0.02).
+    pub lambda_attn: f64,
+    /// τ of the mask weights (0.2).
+    pub tau: f32,
+    /// γ of the mask weights (2).
+    pub gamma: f32,
+    /// T_a, the sharpening temperature of the attention distributions. The paper gives no value; 0.5 sharpens
+    /// the averaged maps (which are flat after averaging heads and queries) without making them one-hot.
+    pub t_attn: f32,
+    /// Decoder layers of `L_attn` ({0, 1, 2}; layers the decoder does not have are skipped).
+    pub attn_layers: Vec<usize>,
+    /// The paired pass with the rasterized teacher image (Table VI "RI"): adds CE_m.
+    pub raster_images: bool,
+    /// The camera-token MSE (needs `raster_images`).
+    pub mse: MseMode,
+    /// The action-to-vision attention distillation (needs `raster_images`).
+    pub attn_distill: bool,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        LossConfig {
+            lambda_meta: 1.0,
+            lambda_mask: 0.02,
+            lambda_attn: 0.02,
+            tau: 0.2,
+            gamma: 2.0,
+            t_attn: 0.5,
+            attn_layers: vec![0, 1, 2],
+            raster_images: true,
+            mse: MseMode::Masked,
+            attn_distill: true,
+        }
+    }
+}
+
+/// AdamW's settings and gradient clipping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// β₁.
+    pub beta_1: f32,
+    /// β₂.
+    pub beta_2: f32,
+    /// ε. 1e-8: burn's default 1e-5 is large next to the gradients of a 0.02-scale network and slowed the
+    /// `small` preset's learning (held-out ADE after 330 steps 0.99 m against 0.83 m).
+    pub epsilon: f32,
+    /// Decoupled weight decay.
+    pub weight_decay: f32,
+    /// Per-tensor gradient-norm clipping (0: none).
+    pub clip: f32,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        OptimConfig { beta_1: 0.9, beta_2: 0.999, epsilon: 1e-8, weight_decay: 1e-4, clip: 1.0 }
+    }
+}
+
+/// When the run stops.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Budget {
+    /// Optimiser steps.
+    Steps(u64),
+    /// Wall-clock minutes of optimisation over all resumes (set-up excluded).
+    Minutes(f64),
+    /// Passes over the training samples.
+    Epochs(f64),
+}
+
+/// The action codebook's size when the run fits it on its train split.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CodebookConfig {
+    /// Scale tokens (N).
+    pub scales: usize,
+    /// Code tokens (K).
+    pub codes: usize,
+}
+
+impl Default for CodebookConfig {
+    fn default() -> Self {
+        // The `small` preset's size: a few hundred training trajectories give too few moving segments for the
+        // preset's 64 × 256, and 16 × 64 still reconstructs held-out experts to ~0.06–0.1 m ADE.
+        CodebookConfig { scales: 16, codes: 64 }
+    }
+}
+
+/// Checkpoint cadence and retention.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CheckpointConfig {
+    /// A checkpoint every this many steps (the last step always gets one).
+    pub every_steps: u64,
+    /// The newest checkpoints kept.
+    pub keep_last: usize,
+    /// Checkpoints at multiples of this step are kept too (0: none); the critic samples from checkpoints
+    /// spread over the run.
+    pub keep_every: u64,
+}
+
+impl Default for CheckpointConfig {
+    fn default() -> Self {
+        CheckpointConfig { every_steps: 100, keep_last: 2, keep_every: 500 }
+    }
+}
+
+/// Which scenes train and validate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// The training split.
+    pub split: String,
+    /// The validation split (`None`: no validation).
+    pub val_split: Option<String>,
+    /// At most this many validation scenes (every k-th, evenly spread).
+    pub val_max: usize,
+    /// Every `stride`-th training scene.
+    pub stride: usize,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig { split: "train".into(), val_split: Some("val".into()), val_max: 64, stride: 1 }
+    }
+}
+
+/// The whole stage-1 configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SftConfig {
+    /// Actor preset: `tiny`, `small` (from scratch) or `paper` (Qwen3-VL weights).
+    pub preset: String,
+    /// Seed of the initial weights, the sample order and the codebook fit.
+    pub seed: u64,
+    /// Samples per optimiser step (a paired sample is two batch rows).
+    pub batch: usize,
+    /// Data-parallel training threads, each with its own replica of the actor (0: one per core, at most one
+    /// per sample).
+    pub workers: usize,
+    /// When to stop.
+    pub budget: Budget,
+    /// Learning-rate schedule.
+    pub schedule: Schedule,
+    /// The optimiser.
+    #[serde(default)]
+    pub optim: OptimConfig,
+    /// The loss.
+    #[serde(default)]
+    pub loss: LossConfig,
+    /// Where BEV enters the decoder.
+    pub bev: BevSwitch,
+    /// The fitted codebook's size (ignored with `--codebook DIR`).
+    #[serde(default)]
+    pub codebook: CodebookConfig,
+    /// Checkpoints.
+    #[serde(default)]
+    pub checkpoint: CheckpointConfig,
+    /// Data.
+    #[serde(default)]
+    pub data: DataConfig,
+}
+
+impl SftConfig {
+    /// The defaults of a preset: the paper's recipe for `paper` (lr 1e-4, warm-up ratio 0.03, 4 epochs, one
+    /// paired sample per step), and for the from-scratch presets the recipe measured on the CPU (lr 2e-3, 4
+    /// samples per step, 15 minutes).
+    pub fn for_preset(preset: &str) -> SftConfig {
+        let paper = preset == "paper";
+        SftConfig {
+            preset: preset.to_string(),
+            seed: 7,
+            batch: if paper { 1 } else { 4 },
+            workers: 0,
+            budget: if paper { Budget::Epochs(4.0) } else { Budget::Minutes(15.0) },
+            schedule: if paper {
+                Schedule { lr: 1e-4, warmup_ratio: 0.03, final_ratio: 0.0 }
+            } else {
+                Schedule { lr: 2e-3, warmup_ratio: 0.03, final_ratio: 0.1 }
+            },
+            optim: OptimConfig::default(),
+            loss: LossConfig::default(),
+            bev: BevSwitch::Deepstack,
+            codebook: if paper { CodebookConfig { scales: 64, codes: 256 } } else { CodebookConfig::default() },
+            checkpoint: CheckpointConfig::default(),
+            data: DataConfig::default(),
+        }
+    }
+
+    /// Checks the settings; the message names the setting and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        self.schedule.validate()?;
+        if self.batch == 0 {
+            return Err("batch is 0, expected at least 1 sample per step".into());
+        }
+        match self.budget {
+            Budget::Steps(0) => return Err("budget.steps is 0, expected at least 1".into()),
+            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
+                return Err(format!("budget.minutes is {m}, expected a finite value > 0"))
+            }
+            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
+                return Err(format!("budget.epochs is {e}, expected a finite value > 0"))
+            }
+            _ => {}
+        }
+        let l = &self.loss;
+        if !l.raster_images && (l.mse != MseMode::Off || l.attn_distill) {
+            return Err("loss.mse and loss.attn_distill align the real pass with the teacher pass: they need \
+                        loss.raster_images = true"
+                .into());
+        }
+        if !(l.tau > 0.0 && l.gamma >= 0.0 && l.t_attn > 0.0) {
+            return Err(format!(
+                "loss.tau {} and loss.t_attn {} must be > 0, loss.gamma {} >= 0",
+                l.tau, l.t_attn, l.gamma
+            ));
+        }
+        for (name, v) in
+            [("lambda_meta", l.lambda_meta), ("lambda_mask", l.lambda_mask), ("lambda_attn", l.lambda_attn)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("loss.{name} is {v}, expected a finite value >= 0"));
+            }
+        }
+        if self.checkpoint.every_steps == 0 {
+            return Err("checkpoint.every_steps is 0, expected at least 1".into());
+        }
+        if self.data.stride == 0 {
+            return Err("data.stride is 0, expected at least 1".into());
+        }
+        if !(self.optim.epsilon > 0.0 && self.optim.clip >= 0.0 && self.optim.weight_decay >= 0.0) {
+            return Err("optim.epsilon must be > 0, optim.clip and optim.weight_decay >= 0".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,68 @@
+//! Training samples: a scene's observation (rendered once, u8 images), the expert's action ids and, for the
+//! paired pass, the mask weights of the teacher image's camera tokens.
+
+use std::collections::BTreeMap;
+
+use drivestack_model::actor::{ActorConfig, Observation};
+use drivestack_raster::CameraRenderer;
+use drivestack_scene::{Map, Scene};
+use drivestack_tokenizer::ActionTokenizer;
+use rayon::prelude::*;
+
+use crate::error::{Result, TrainError};
+use crate::losses::{mask_weights, teacher_token_means};
+use crate::observe::{expert_target, observe, weather_of, ObservationSpec};
+
+/// One sample.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// The scene token.
+    pub token: String,
+    /// What the actor sees (with the teacher front image when paired).
+    pub obs: Observation,
+    /// The 2S expert ids followed by the end id.
+    pub target: Vec<u32>,
+    /// `w_k` of the teacher image's camera tokens (paired samples; empty otherwise).
+    pub mask_weights: Vec<f32>,
+}
+
+/// Scenes and the maps they use.
+pub struct SceneSource<'a> {
+    /// The scenes.
+    pub scenes: &'a [Scene],
+    /// Maps by name.
+    pub maps: &'a BTreeMap<String, Map>,
+    /// The world seed behind the photos' per-log weather (`None`: default look).
+    pub world_seed: Option<u64>,
+}
+
+/// Builds the samples of every `stride`-th scene with a full expert future, rendering in parallel. `tau`,
+/// `gamma` give the mask weights of paired samples.
+pub fn build_samples(
+    src: &SceneSource<'_>,
+    config: &ActorConfig,
+    tokenizer: &ActionTokenizer,
+    paired: bool,
+    stride: usize,
+    (tau, gamma): (f32, f32),
+) -> Result<Vec<Sample>> {
+    let spec = ObservationSpec::of(config, paired);
+    let block = config.vlm.vision.patch_size * config.vlm.vision.spatial_merge_size;
+    let chosen: Vec<&Scene> = src.scenes.iter().step_by(stride.max(1)).collect();
+    let built: Vec<Option<Sample>> = chosen
+        .par_iter()
+        .map_init(CameraRenderer::default, |r, scene| -> Result<Option<Sample>> {
+            let Some(target) = expert_target(tokenizer, scene)? else { return Ok(None) };
+            let map = src.maps.get(&scene.map_name).ok_or_else(|| {
+                TrainError::Input(format!("scene {}: map `{}` is not in the dataset", scene.token, scene.map_name))
+            })?;
+            let obs = observe(scene, map, &spec, weather_of(src.world_seed, &scene.log_name), r)?;
+            let mask_weights = match &obs.raster_front {
+                Some(t) => mask_weights(&teacher_token_means(t, block)?, tau, gamma),
+                None => Vec::new(),
+            };
+            Ok(Some(Sample { token: scene.token.clone(), obs, target, mask_weights }))
+        })
+        .collect::<Result<_>>()?;
+    Ok(built.into_iter().flatten().collect())
+}

@@ -1,0 +1,251 @@
+//! `drivestack train sft` and `drivestack eval`: stage-1 training into a run directory (resumable) and the
+//! evaluation of a run's checkpoint next to the benchmark's baselines. The logic lives in `drivestack-train`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use drivestack_pdm::evaluate::SceneSet;
+use drivestack_pdm::V2Options;
+use drivestack_scene::dataset::{fnv1a64, Dataset};
+use drivestack_train::sample::SceneSource;
+use drivestack_train::{train_sft, Budget, SftConfig, SftData, SftHooks, StepMetrics};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Training stages.
+#[derive(Debug, Subcommand)]
+pub enum TrainCommand {
+    /// Stage 1: supervised fine-tuning with Render-Teacher Alignment (paper §3.3). Re-running the same command
+    /// on the same --out resumes from its newest checkpoint.
+    Sft(SftArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SftArgs {
+    /// The dataset (`drivestack generate` or `navsim import`).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The run directory (created, or resumed when it holds a run).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A TOML file of settings (`SftConfig`; see the run directory's config.toml for every key); flags below
+    /// override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Actor preset: tiny, small (from scratch on the CPU) or paper.
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// The training split.
+    #[arg(long)]
+    pub split: Option<String>,
+    /// The validation split (validated at every checkpoint); `none` for no validation.
+    #[arg(long)]
+    pub val_split: Option<String>,
+    /// Train against this codebook directory instead of fitting one on the training split.
+    #[arg(long)]
+    pub codebook: Option<PathBuf>,
+    /// Wall-clock budget of the optimisation steps over all resumes (set-up excluded).
+    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
+    pub minutes: Option<f64>,
+    /// Number of optimiser steps.
+    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
+    pub steps: Option<u64>,
+    /// Passes over the training samples.
+    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
+    pub epochs: Option<f64>,
+    /// Data-parallel training threads (0: one per core).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// A checkpoint every this many steps.
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Seed of the weights, the sample order and the codebook.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print one JSON object per step instead of a progress bar.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A run directory (its newest checkpoint) or a checkpoint directory.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// The dataset.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The evaluated split.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Where eval.csv and eval.txt go (default: the checkpoint).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Neighbours of the ego-knn baseline.
+    #[arg(long, default_value_t = 5)]
+    pub knn: usize,
+    /// Score without navsim's human penalty filter.
+    #[arg(long)]
+    pub no_human_filter: bool,
+    /// Print exactly one JSON summary object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What identifies a dataset for a run: its path and its manifest's checksum.
+fn identity(dir: &Path) -> Result<String> {
+    let manifest = dir.join("manifest.json");
+    let bytes = std::fs::read(&manifest).with_context(|| format!("reading {}", manifest.display()))?;
+    Ok(format!("{} (manifest {:016x})", dir.display(), fnv1a64(&bytes)))
+}
+
+fn resolve(args: &SftArgs) -> Result<SftConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<SftConfig>(&text)
+                .with_context(|| format!("{}: not a stage-1 configuration", p.display()))?
+        }
+        None => SftConfig::for_preset(args.preset.as_deref().unwrap_or("small")),
+    };
+    if let Some(p) = &args.preset {
+        if args.config.is_some() {
+            cfg.preset = p.clone();
+        }
+    }
+    if let Some(s) = &args.split {
+        cfg.data.split = s.clone();
+    }
+    if let Some(v) = &args.val_split {
+        cfg.data.val_split = (v != "none").then(|| v.clone());
+    }
+    if let Some(m) = args.minutes {
+        cfg.budget = Budget::Minutes(m);
+    }
+    if let Some(n) = args.steps {
+        cfg.budget = Budget::Steps(n);
+    }
+    if let Some(e) = args.epochs {
+        cfg.budget = Budget::Epochs(e);
+    }
+    if let Some(w) = args.workers {
+        cfg.workers = w;
+    }
+    if let Some(c) = args.checkpoint_every {
+        cfg.checkpoint.every_steps = c;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Err(e) = cfg.validate() {
+        bail!("{e}");
+    }
+    Ok(cfg)
+}
+
+pub fn run(cmd: &TrainCommand) -> Result<ExitCode> {
+    match cmd {
+        TrainCommand::Sft(a) => sft(a),
+    }
+}
+
+fn sft(args: &SftArgs) -> Result<ExitCode> {
+    let cfg = resolve(args)?;
+    let ds = Dataset::open(&args.dataset)?;
+    let seed = ds.manifest().seed;
+    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
+    if train.scenes.is_empty() {
+        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
+    }
+    let val = match &cfg.data.val_split {
+        Some(v) if ds.splits().any(|s| s == v) => Some(SceneSet::load(&ds, Some(v)).map_err(anyhow::Error::msg)?),
+        _ => None,
+    };
+    let data = SftData {
+        train: SceneSource { scenes: &train.scenes, maps: &train.maps, world_seed: seed },
+        val: val.as_ref().map(|v| SceneSource { scenes: &v.scenes, maps: &v.maps, world_seed: seed }),
+        identity: identity(&args.dataset)?,
+        codebook: args.codebook.clone(),
+    };
+    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let json = args.json;
+    let on_step = |m: &StepMetrics, progress: f64| {
+        if json {
+            if let Ok(line) = serde_json::to_string(m) {
+                println!("{line}");
+            }
+        } else {
+            bar.set_position((progress.clamp(0.0, 1.0) * 1000.0) as u64);
+            bar.set_message(format!("step {} loss {:.4} ({:.1} samples/s)", m.step, m.loss, m.samples_per_s));
+        }
+    };
+    let on_status = |s: &str| {
+        if json {
+            eprintln!("{s}");
+        } else {
+            bar.println(s);
+        }
+    };
+    let hooks = SftHooks { on_step: Some(&on_step), on_status: Some(&on_status), stop_after: None };
+    let out = train_sft(&args.out, &cfg, &data, &hooks)?;
+    bar.finish_and_clear();
+    if !json {
+        let last = out.last.as_ref();
+        println!(
+            "trained {} steps (resumed from {}) on {} samples; last loss {}; checkpoint {}",
+            out.steps,
+            out.resumed_from,
+            out.samples.0,
+            last.map_or("-".into(), |m| format!("{:.4}", m.loss)),
+            out.checkpoint.as_ref().map_or("-".into(), |p| p.display().to_string())
+        );
+        println!("evaluate: drivestack eval --checkpoint {} --dataset {}", args.out.display(), args.dataset.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
+    let ds = Dataset::open(&args.dataset)?;
+    let set = SceneSet::load(&ds, Some(&args.split)).map_err(anyhow::Error::msg)?;
+    if set.scenes.is_empty() {
+        bail!("{}: split `{}` has no scenes", args.dataset.display(), args.split);
+    }
+    let train = drivestack_pdm::baselines::train_scenes(&ds)?;
+    let n = set.scenes.len() as u64;
+    let bar = if args.json {
+        ProgressBar::hidden()
+    } else {
+        crate::commands::score::progress_bar(n * 6, "planning and scoring")
+    };
+    let opts = V2Options { human_filter: !args.no_human_filter };
+    let report = drivestack_train::eval::evaluate_checkpoint(
+        &args.checkpoint,
+        &set,
+        &train,
+        ds.manifest().seed,
+        args.knn,
+        opts,
+        &|| bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    let out = args.out.clone().unwrap_or_else(|| report.checkpoint.clone());
+    let [csv, txt] = report.write(&out)?;
+    let s = report.actor();
+    let m = &s.means;
+    if args.json {
+        let v = serde_json::json!({
+            "epdms": m.score, "pdms": s.pdms_v1, "nc": m.nc, "dac": m.dac, "ddc": m.ddc, "tlc": m.tlc, "ep": m.ep,
+            "ttc": m.ttc, "lk": m.lk, "hc": m.hc, "ec": m.ec, "scenes": s.scenes,
+        });
+        println!("{v}");
+    } else {
+        print!("{}", report.table());
+        println!("\n{} scenes of split `{}`; written: {} and {}", s.scenes, args.split, csv.display(), txt.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
