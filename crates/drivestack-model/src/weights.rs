@@ -294,15 +294,9 @@ pub fn write_mixed_safetensors(
     write_atomic(path, &bytes)
 }
 
-/// Writes bytes to a temporary sibling, syncs it and renames it over `path`.
+/// Writes bytes to `path` atomically (the workspace's one writer, `drivestack_scene::dataset::write_atomically`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
-    let tmp = path.with_extension("tmp-write");
-    let mut f = std::fs::File::create(&tmp).map_err(|e| ModelError::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| ModelError::io(&tmp, e))?;
-    f.sync_all().map_err(|e| ModelError::io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| ModelError::io(path, e))
+    drivestack_scene::dataset::write_atomically(path, bytes).map_err(|e| ModelError::io(path, e))
 }
 
 #[cfg(test)]

@@ -218,7 +218,8 @@ impl MetricCache {
     /// Writes the JSON form.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        std::fs::write(path, self.to_json_string(false)).map_err(|source| PdmError::Io { file: path.into(), source })
+        drivestack_scene::dataset::write_atomically(path, self.to_json_string(false).as_bytes())
+            .map_err(|source| PdmError::Io { file: path.into(), source })
     }
 
     /// Checks what parsing cannot: finite numbers, 8-pose trajectories, agent state lengths (41 or more, at most

@@ -16,7 +16,6 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// File holding the metadata.
@@ -73,23 +72,9 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CodebookError + '_ {
     move |source| CodebookError::Io { path: path.to_path_buf(), source }
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename, fsync the
-/// directory.
+/// Writes `bytes` to `path` atomically (the workspace's one writer).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CodebookError> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp"));
-    {
-        let mut f = fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-    }
-    fs::rename(&tmp, path).map_err(io(path))?;
-    if let Ok(d) = fs::File::open(dir) {
-        // Best effort: not every platform can fsync a directory.
-        let _ = d.sync_all();
-    }
-    Ok(())
+    drivestack_scene::dataset::write_atomically(path, bytes).map_err(io(path))
 }
 
 fn f64_bytes(values: impl IntoIterator<Item = f64>) -> Vec<u8> {

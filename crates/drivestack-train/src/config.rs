@@ -40,12 +40,12 @@ pub struct LossConfig {
     /// λ_attn (0.02).
     pub lambda_attn: f64,
     /// τ of the mask weights (0.2).
-    pub tau: f32,
+    pub tau: f64,
     /// γ of the mask weights (2).
-    pub gamma: f32,
+    pub gamma: f64,
     /// T_a, the sharpening temperature of the attention distributions. The paper gives no value; 0.5 sharpens
     /// the averaged maps (which are flat after averaging heads and queries) without making them one-hot.
-    pub t_attn: f32,
+    pub t_attn: f64,
     /// Decoder layers of `L_attn` ({0, 1, 2}; layers the decoder does not have are skipped).
     pub attn_layers: Vec<usize>,
     /// The paired pass with the rasterized teacher image (Table VI "RI"): adds CE_m.
@@ -78,16 +78,16 @@ impl Default for LossConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct OptimConfig {
     /// β₁.
-    pub beta_1: f32,
+    pub beta_1: f64,
     /// β₂.
-    pub beta_2: f32,
+    pub beta_2: f64,
     /// ε. 1e-8: burn's default 1e-5 is large next to the gradients of a 0.02-scale network and slowed the
     /// `small` preset's learning (held-out ADE after 330 steps 0.99 m against 0.83 m).
-    pub epsilon: f32,
+    pub epsilon: f64,
     /// Decoupled weight decay.
-    pub weight_decay: f32,
+    pub weight_decay: f64,
     /// Per-tensor gradient-norm clipping (0: none).
-    pub clip: f32,
+    pub clip: f64,
 }
 
 impl Default for OptimConfig {
@@ -157,11 +157,15 @@ pub struct DataConfig {
     pub val_max: usize,
     /// Every `stride`-th training scene.
     pub stride: usize,
+    /// Balanced sampling: each epoch draws its samples (with replacement) with weights inverse to the size of
+    /// their stratum (driving command × first perception situation), so that rare commands and situations are
+    /// seen as often as common ones. Off: every sample once per epoch, in a seeded shuffle.
+    pub balanced: bool,
 }
 
 impl Default for DataConfig {
     fn default() -> Self {
-        DataConfig { split: "train".into(), val_split: Some("val".into()), val_max: 64, stride: 1 }
+        DataConfig { split: "train".into(), val_split: Some("val".into()), val_max: 64, stride: 1, balanced: false }
     }
 }
 

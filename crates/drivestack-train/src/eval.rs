@@ -19,8 +19,28 @@ use drivestack_scene::Scene;
 use drivestack_tokenizer::ActionTokenizer;
 
 use crate::error::{Result, TrainError};
-use crate::observe::{observe, trajectory_of, weather_of, ObservationSpec};
+use crate::observe::{observe, trajectory_of, weather_of, ImageRoot, ObservationSpec};
 use crate::run::{ACTOR_DIR, CHECKPOINTS_DIR, CODEBOOK_DIR};
+
+/// The checkpoint of a run with the lowest validation cross-entropy (`val.jsonl`) among those still on disk.
+pub fn best_checkpoint(run: &Path) -> Result<PathBuf> {
+    let val = run.join(crate::run::VAL_FILE);
+    let text = std::fs::read_to_string(&val).map_err(|e| {
+        TrainError::Input(format!("{}: no validation results to choose the best checkpoint by ({e})", val.display()))
+    })?;
+    let mut best: Option<(f64, PathBuf)> = None;
+    for (i, line) in text.lines().enumerate() {
+        let r: crate::sft::ValRecord = serde_json::from_str(line)
+            .map_err(|e| TrainError::file(&val, format!("line {}: not a validation record: {e}", i + 1)))?;
+        let ck = run.join(CHECKPOINTS_DIR).join(crate::run::checkpoint_name(r.step));
+        if ck.join(ACTOR_DIR).is_dir() && best.as_ref().is_none_or(|(ce, _)| r.ce < *ce) {
+            best = Some((r.ce, ck));
+        }
+    }
+    best.map(|(_, ck)| ck).ok_or_else(|| {
+        TrainError::Input(format!("{}: no validated checkpoint of this run is still on disk", run.display()))
+    })
+}
 
 /// A checkpoint to evaluate: a run directory (its newest checkpoint) or a checkpoint directory itself.
 pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
@@ -101,18 +121,28 @@ impl EvalReport {
 /// The actor's name in tables.
 pub const ACTOR_NAME: &str = "actor (greedy)";
 
-/// Evaluates `checkpoint` on `set` (the split's scenes and maps); `train` fits `ego-knn` (k = `knn`);
-/// `world_seed` gives the photos their per-log weather; `opts` the scorer's options (the human filter). `progress` is called once per planned scene and once
-/// per scored scene and planner.
+/// What an evaluation plans and scores.
+pub struct EvalInputs<'a> {
+    /// The split's scenes and maps.
+    pub set: &'a SceneSet,
+    /// The train split's scenes (`ego-knn` is fitted on them).
+    pub train: &'a [Scene],
+    /// The world seed behind drawn photos' per-log weather.
+    pub world_seed: Option<u64>,
+    /// The dataset root of stored images (`None`: every image is drawn).
+    pub images: Option<&'a Path>,
+}
+
+/// Evaluates `checkpoint` on `inputs` (`ego-knn` with k = `knn`; `opts` the scorer's options, e.g. the human
+/// filter). `progress` is called once per planned scene and once per scored scene and planner.
 pub fn evaluate_checkpoint(
     checkpoint: &Path,
-    set: &SceneSet,
-    train: &[Scene],
-    world_seed: Option<u64>,
+    inputs: &EvalInputs<'_>,
     knn: usize,
     opts: V2Options,
     progress: &(dyn Fn() + Sync),
 ) -> Result<EvalReport> {
+    let EvalInputs { set, train, world_seed, images } = *inputs;
     let ck = resolve_checkpoint(checkpoint)?;
     let actor_dir = ck.join(ACTOR_DIR);
     let actor = Actor::load_dir(&actor_dir, &cpu_device())?;
@@ -126,7 +156,8 @@ pub fn evaluate_checkpoint(
         let map = set.maps.get(&scene.map_name).ok_or_else(|| {
             TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name))
         })?;
-        let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), &mut renderer)?;
+        let root = images.map(ImageRoot);
+        let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
         let prefix = actor.prefill(&tok, &obs)?;
         let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.into_iter().next().unwrap_or_default();
         let plan = trajectory_of(&codebook, &ids)

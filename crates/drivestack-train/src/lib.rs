@@ -6,6 +6,7 @@
 //! Partial: stages 2 and 3, the `paper` preset (Qwen3-VL weights), balanced sampling, reading stored dataset
 //! images and `--best` checkpoint selection are not here yet.
 
+pub mod bench;
 pub mod config;
 pub mod error;
 pub mod eval;

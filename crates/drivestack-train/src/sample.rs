@@ -5,13 +5,13 @@ use std::collections::BTreeMap;
 
 use drivestack_model::actor::{ActorConfig, Observation};
 use drivestack_raster::CameraRenderer;
-use drivestack_scene::{Map, Scene};
+use drivestack_scene::{DrivingCommand, Map, Scene, Situation};
 use drivestack_tokenizer::ActionTokenizer;
 use rayon::prelude::*;
 
 use crate::error::{Result, TrainError};
 use crate::losses::{mask_weights, teacher_token_means};
-use crate::observe::{expert_target, observe, weather_of, ObservationSpec};
+use crate::observe::{expert_target, observe, weather_of, ImageRoot, ObservationSpec};
 
 /// One sample.
 #[derive(Debug, Clone)]
@@ -24,6 +24,8 @@ pub struct Sample {
     pub target: Vec<u32>,
     /// `w_k` of the teacher image's camera tokens (paired samples; empty otherwise).
     pub mask_weights: Vec<f32>,
+    /// The balanced sampler's stratum: the driving command and the scene's first perception situation.
+    pub stratum: (DrivingCommand, Option<Situation>),
 }
 
 /// Scenes and the maps they use.
@@ -34,6 +36,8 @@ pub struct SceneSource<'a> {
     pub maps: &'a BTreeMap<String, Map>,
     /// The world seed behind the photos' per-log weather (`None`: default look).
     pub world_seed: Option<u64>,
+    /// The dataset's root, where the frames' stored images are read (`None`: every image is drawn).
+    pub images: Option<&'a std::path::Path>,
 }
 
 /// Builds the samples of every `stride`-th scene with a full expert future, rendering in parallel. `tau`,
@@ -56,12 +60,15 @@ pub fn build_samples(
             let map = src.maps.get(&scene.map_name).ok_or_else(|| {
                 TrainError::Input(format!("scene {}: map `{}` is not in the dataset", scene.token, scene.map_name))
             })?;
-            let obs = observe(scene, map, &spec, weather_of(src.world_seed, &scene.log_name), r)?;
+            let root = src.images.map(ImageRoot);
+            let obs = observe(scene, map, &spec, weather_of(src.world_seed, &scene.log_name), root, r)?;
             let mask_weights = match &obs.raster_front {
                 Some(t) => mask_weights(&teacher_token_means(t, block)?, tau, gamma),
                 None => Vec::new(),
             };
-            Ok(Some(Sample { token: scene.token.clone(), obs, target, mask_weights }))
+            let situation = Situation::PERCEPTION.iter().copied().find(|p| scene.situations.contains(p));
+            let stratum = (obs.command, situation);
+            Ok(Some(Sample { token: scene.token.clone(), obs, target, mask_weights, stratum }))
         })
         .collect::<Result<_>>()?;
     Ok(built.into_iter().flatten().collect())

@@ -26,7 +26,7 @@ use drivestack_model::tokenizer::TextTokenizer;
 use drivestack_tokenizer::storage::{FitInfo, StoredCodebook};
 use drivestack_tokenizer::{fit, ActionTokenizer, FitConfig, TOKENS_PER_TRAJECTORY};
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -172,16 +172,12 @@ pub struct Actor0 {
     special: drivestack_model::actor::SpecialIds,
 }
 
-/// The run's codebook: the one already in the run directory, else `--codebook DIR`, else fitted on the training
-/// experts; stored in the run directory. Its layout follows the preset's vocabulary (base and end id).
-fn run_codebook(run: &RunDir, cfg: &SftConfig, data: &SftData<'_>) -> Result<ActionTokenizer> {
-    let dir = run.path().join(CODEBOOK_DIR);
+/// The codebook a run trains against when it has none yet: `--codebook DIR`, else one fitted on the training
+/// experts. Its layout follows the preset's vocabulary (base and end id).
+fn new_codebook(cfg: &SftConfig, data: &SftData<'_>) -> Result<StoredCodebook> {
     let cb_err = |d: &Path, e: drivestack_tokenizer::CodebookError| TrainError::file(d, e.to_string());
-    if dir.join("codebook.json").exists() || dir.join("codebook.safetensors").exists() {
-        return ActionTokenizer::load(&dir).map_err(|e| cb_err(&dir, e));
-    }
     let base = preset(if cfg.preset == "paper" { "small" } else { &cfg.preset })?.config.vocab;
-    let stored = match &data.codebook {
+    Ok(match &data.codebook {
         Some(src) => {
             let s = drivestack_tokenizer::load(src).map_err(|e| cb_err(src, e))?;
             let vocabulary = drivestack_tokenizer::Vocabulary {
@@ -223,9 +219,41 @@ fn run_codebook(run: &RunDir, cfg: &SftConfig, data: &SftData<'_>) -> Result<Act
                 }),
             }
         }
-    };
-    drivestack_tokenizer::save(&dir, &stored).map_err(|e| cb_err(&dir, e))?;
+    })
+}
+
+/// The run's codebook: the one already in the run directory, else [`new_codebook`], stored there.
+fn run_codebook(run: &RunDir, cfg: &SftConfig, data: &SftData<'_>) -> Result<ActionTokenizer> {
+    let dir = run.path().join(CODEBOOK_DIR);
+    let cb_err = |d: &Path, e: drivestack_tokenizer::CodebookError| TrainError::file(d, e.to_string());
+    if !dir.is_dir() {
+        drivestack_tokenizer::save(&dir, &new_codebook(cfg, data)?).map_err(|e| cb_err(&dir, e))?;
+    }
     ActionTokenizer::load(&dir).map_err(|e| cb_err(&dir, e))
+}
+
+/// `n` draws with replacement from `strata`'s indices, each weighted by the inverse size of its stratum: every
+/// stratum is drawn about equally often.
+fn balanced_order<K: Ord>(strata: &[K], n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    if strata.is_empty() {
+        return Vec::new();
+    }
+    let mut sizes: BTreeMap<&K, usize> = BTreeMap::new();
+    for k in strata {
+        *sizes.entry(k).or_default() += 1;
+    }
+    let mut cumulative = Vec::with_capacity(strata.len());
+    let mut total = 0.0f64;
+    for k in strata {
+        total += 1.0 / sizes[k] as f64;
+        cumulative.push(total);
+    }
+    (0..n)
+        .map(|_| {
+            let u = rng.random::<f64>() * total;
+            cumulative.partition_point(|&c| c <= u).min(strata.len() - 1)
+        })
+        .collect()
 }
 
 /// Groups sample indices by prompt layout: samples of one group can share a batched forward pass.
@@ -336,7 +364,7 @@ fn group_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
             .iter()
             .map(|m| {
                 let p = camera_attention(m.camera_probs());
-                attention_kl(rows(p.clone(), 0, 2), rows(p, 1, 2), l.t_attn)
+                attention_kl(rows(p.clone(), 0, 2), rows(p, 1, 2), l.t_attn as f32)
             })
             .collect();
         let la = Tensor::cat(per_layer, 0).mean().reshape([1]);
@@ -423,150 +451,204 @@ fn bytes_file(path: &Path) -> Result<Bytes> {
 fn optimizer(cfg: &SftConfig) -> ModuleOptimizer {
     let o = &cfg.optim;
     AdamWConfig::new()
-        .with_beta_1(o.beta_1)
-        .with_beta_2(o.beta_2)
-        .with_epsilon(o.epsilon)
-        .with_weight_decay(o.weight_decay)
-        .with_grad_clipping((o.clip > 0.0).then_some(GradientClippingConfig::Norm(o.clip)))
+        .with_beta_1(o.beta_1 as f32)
+        .with_beta_2(o.beta_2 as f32)
+        .with_epsilon(o.epsilon as f32)
+        .with_weight_decay(o.weight_decay as f32)
+        .with_grad_clipping((o.clip > 0.0).then_some(GradientClippingConfig::Norm(o.clip as f32)))
         .init()
 }
 
 const SAMPLER_SALT: u64 = 0x5346_5400;
 
-/// Trains stage 1 into `out` (creating or resuming the run there).
-pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHooks<'_>) -> Result<SftOutcome> {
-    cfg.validate().map_err(TrainError::Input)?;
-    let say = |m: &str| {
-        tracing::info!("{m}");
-        if let Some(f) = hooks.on_status {
-            f(m);
-        }
-    };
-    let run = RunDir::open(out)?;
-    let resolved = toml::to_string(&Resolved { data_identity: &data.identity, config: cfg })
-        .map_err(|e| TrainError::Input(format!("the configuration does not serialise: {e}")))?;
-    run.write_or_check_config(&resolved)?;
+/// The state of a stage-1 optimisation: samples, actor, optimiser, sampler and position.
+pub struct Trainer<'c> {
+    cfg: &'c SftConfig,
+    tok: TextTokenizer,
+    train: Vec<Sample>,
+    val: Vec<Sample>,
+    group: Vec<usize>,
+    layers: Vec<usize>,
+    workers: usize,
+    device: Device,
+    actor: Actor,
+    optim: ModuleOptimizer,
+    rng: ChaCha8Rng,
+    state: TrainState,
+}
 
-    let tokenizer = run_codebook(&run, cfg, data)?;
-    let (config, tok, a0) = actor_config(cfg, &tokenizer)?;
-    say(&format!(
-        "codebook {} × {}; actor preset `{}` ({:?})",
-        tokenizer.vocabulary().scales,
-        tokenizer.vocabulary().codes,
-        cfg.preset,
-        config.mode
-    ));
-    let paired = cfg.loss.raster_images;
-    let tg = (cfg.loss.tau, cfg.loss.gamma);
-    let train = build_samples(&data.train, &config, &tokenizer, paired, cfg.data.stride, tg)?;
-    let val = match &data.val {
-        Some(v) => {
-            let stride = (v.scenes.len() / cfg.data.val_max.max(1)).max(1);
-            let mut s = build_samples(v, &config, &tokenizer, false, stride, tg)?;
-            s.truncate(cfg.data.val_max);
-            s
+impl<'c> Trainer<'c> {
+    /// Renders the samples and builds a fresh actor and optimiser for `cfg` against `tokenizer`.
+    fn new(cfg: &'c SftConfig, data: &SftData<'_>, tokenizer: &ActionTokenizer, say: &dyn Fn(&str)) -> Result<Self> {
+        cfg.validate().map_err(TrainError::Input)?;
+        let (config, tok, a0) = actor_config(cfg, tokenizer)?;
+        say(&format!(
+            "codebook {} × {}; actor preset `{}` ({:?})",
+            tokenizer.vocabulary().scales,
+            tokenizer.vocabulary().codes,
+            cfg.preset,
+            config.mode
+        ));
+        let paired = cfg.loss.raster_images;
+        let tg = (cfg.loss.tau as f32, cfg.loss.gamma as f32);
+        let train = build_samples(&data.train, &config, tokenizer, paired, cfg.data.stride, tg)?;
+        let val = match &data.val {
+            Some(v) => {
+                let stride = (v.scenes.len() / cfg.data.val_max.max(1)).max(1);
+                let mut s = build_samples(v, &config, tokenizer, false, stride, tg)?;
+                s.truncate(cfg.data.val_max);
+                s
+            }
+            None => Vec::new(),
+        };
+        if train.is_empty() {
+            return Err(TrainError::Input(format!(
+                "split `{}` has no scene with a full 8-pose expert future to train on",
+                cfg.data.split
+            )));
         }
-        None => Vec::new(),
-    };
-    if train.is_empty() {
-        return Err(TrainError::Input(format!(
-            "split `{}` has no scene with a full 8-pose expert future to train on",
-            cfg.data.split
-        )));
+        say(&format!("{} training and {} validation samples rendered", train.len(), val.len()));
+        let device: Device = cpu_device().autodiff();
+        let actor = Actor::new(config.clone(), a0.special, cfg.seed, &device)?;
+        let group = layout_groups(&actor, &tok, &train)?;
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let workers = if cfg.workers == 0 { cores } else { cfg.workers }.clamp(1, cfg.batch);
+        let n_layers = config.vlm.text.num_hidden_layers;
+        let layers = cfg.loss.attn_layers.iter().copied().filter(|&l| l < n_layers).collect();
+        Ok(Trainer {
+            cfg,
+            tok,
+            train,
+            val,
+            group,
+            layers,
+            workers,
+            device,
+            actor,
+            optim: optimizer(cfg),
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ SAMPLER_SALT),
+            state: TrainState {
+                format_version: CHECKPOINT_FORMAT_VERSION,
+                step: 0,
+                epoch: 0,
+                order: Vec::new(),
+                rng_word_pos: "0".into(),
+                spent_s: 0.0,
+                samples_seen: 0,
+            },
+        })
     }
-    say(&format!("{} training and {} validation samples rendered", train.len(), val.len()));
 
-    let device: Device = cpu_device().autodiff();
-    let mut actor = Actor::new(config.clone(), a0.special, cfg.seed, &device)?;
-    let mut optim = optimizer(cfg);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ SAMPLER_SALT);
-    let mut state = TrainState {
-        format_version: CHECKPOINT_FORMAT_VERSION,
-        step: 0,
-        epoch: 0,
-        order: Vec::new(),
-        rng_word_pos: "0".into(),
-        spent_s: 0.0,
-        samples_seen: 0,
-    };
-    if let Some(ck) = run.latest()? {
+    /// A trainer outside any run directory (benchmarks): the codebook is fitted in memory.
+    pub fn in_memory(cfg: &'c SftConfig, data: &SftData<'_>) -> Result<Self> {
+        let stored = new_codebook(cfg, data)?;
+        let tokenizer = ActionTokenizer::new(stored.codebook, stored.vocabulary.base, stored.vocabulary.end_id)
+            .map_err(|e| TrainError::Input(e.to_string()))?;
+        Trainer::new(cfg, data, &tokenizer, &|_| {})
+    }
+
+    /// Data-parallel threads per step.
+    pub fn workers(&self) -> usize {
+        self.workers
+    }
+
+    /// Loads the weights (with their parameter ids), the optimiser state and the position of checkpoint `ck`.
+    fn resume(&mut self, ck: &Path) -> Result<()> {
         let st: TrainState = read_json(&ck.join("state.json"))?;
-        if st.order.iter().any(|&i| i >= train.len()) {
+        if st.order.iter().any(|&i| i >= self.train.len()) {
             return Err(TrainError::file(ck.join("state.json"), "sample indices beyond the training set"));
         }
         let params = ck.join("params.bpk");
         let record = ModuleRecord::from_bytes(bytes_file(&params)?)
             .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
-        actor = actor.try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
+        self.actor =
+            self.actor.clone().try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
         let opt = ck.join("optimizer.bpk");
-        optim = optim
+        self.optim = optimizer(self.cfg)
             .from_bytes(bytes_file(&opt)?)
             .map_err(|e| TrainError::file(&opt, format!("not an optimiser record (truncated?): {e:?}")))?;
         let pos: u128 = st
             .rng_word_pos
             .parse()
             .map_err(|_| TrainError::file(ck.join("state.json"), "rng_word_pos is not a number"))?;
-        rng.set_word_pos(pos);
-        state = st;
-        say(&format!("resuming from {} (step {})", ck.display(), state.step));
+        self.rng.set_word_pos(pos);
+        self.state = st;
+        Ok(())
     }
-    let resumed_from = state.step;
-    let mut metrics = run.metrics_from(state.step)?;
-    let group = layout_groups(&actor, &tok, &train)?;
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let workers = if cfg.workers == 0 { cores } else { cfg.workers }.clamp(1, cfg.batch);
-    let n_layers = config.vlm.text.num_hidden_layers;
-    let layers: Vec<usize> = cfg.loss.attn_layers.iter().copied().filter(|&l| l < n_layers).collect();
 
-    let progress_of = |st: &TrainState| -> f64 {
-        match cfg.budget {
+    /// Writes the actor (Hugging Face layout and parameter record), the optimiser state and the position into
+    /// checkpoint directory `dir`.
+    fn write_checkpoint(&self, dir: &Path) -> Result<()> {
+        self.actor.valid().save_dir_with(&dir.join(ACTOR_DIR), Some(&self.tok))?;
+        let params = self
+            .actor
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
+        drivestack_scene::dataset::atomic_write(&dir.join("params.bpk"), &params)?;
+        let opt = self.optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
+        drivestack_scene::dataset::atomic_write(&dir.join("optimizer.bpk"), &opt)?;
+        let mut st = self.state.clone();
+        st.rng_word_pos = self.rng.get_word_pos().to_string();
+        write_json(&dir.join("state.json"), &st)
+    }
+
+    /// The spent fraction of the budget.
+    fn progress(&self) -> f64 {
+        let st = &self.state;
+        match self.cfg.budget {
             Budget::Steps(n) => st.step as f64 / n as f64,
             Budget::Minutes(m) => st.spent_s / (m * 60.0),
-            Budget::Epochs(e) => st.samples_seen as f64 / (e * train.len() as f64),
+            Budget::Epochs(e) => st.samples_seen as f64 / (e * self.train.len() as f64),
         }
-    };
-    let save = |actor: &Actor, optim: &ModuleOptimizer, st: &TrainState| -> Result<PathBuf> {
-        let ck = run.write_checkpoint(st.step, cfg.checkpoint.keep_last, cfg.checkpoint.keep_every, |dir| {
-            actor.valid().save_dir_with(&dir.join(ACTOR_DIR), Some(&tok))?;
-            let params = actor
-                .clone()
-                .into_record()
-                .into_bytes()
-                .map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
-            drivestack_scene::dataset::atomic_write(&dir.join("params.bpk"), &params)?;
-            let opt = optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
-            drivestack_scene::dataset::atomic_write(&dir.join("optimizer.bpk"), &opt)?;
-            write_json(&dir.join("state.json"), st)
-        })?;
-        if !val.is_empty() {
-            run.append_val(&validate(&actor.valid(), &tok, &val, st.step)?)?;
-        }
-        Ok(ck)
-    };
+    }
 
-    let mut last = None;
-    let mut checkpoint = run.latest()?;
-    let session = Instant::now();
-    let spent_before = state.spent_s;
-    while progress_of(&state) < 1.0 {
-        let t0 = Instant::now();
-        let mut picked = Vec::with_capacity(cfg.batch);
-        for _ in 0..cfg.batch {
-            if state.order.is_empty() {
-                let mut order: Vec<usize> = (0..train.len()).collect();
-                order.shuffle(&mut rng);
-                state.order = order;
-                state.epoch += 1;
-            }
-            picked.push(state.order.pop().ok_or_else(|| TrainError::Input("empty sample order".into()))?);
+    /// A new epoch's order: a seeded shuffle of every sample, or with `data.balanced` as many draws with
+    /// replacement, each sample weighted by the inverse size of its stratum.
+    fn epoch_order(&mut self) -> Vec<usize> {
+        let n = self.train.len();
+        if !self.cfg.data.balanced {
+            let mut order: Vec<usize> = (0..n).collect();
+            order.shuffle(&mut self.rng);
+            return order;
         }
-        let chunks = balanced_chunks(&picked, workers);
-        let cx = StepContext { tok: &tok, samples: &train, group: &group, total: picked.len(), cfg, layers: &layers };
+        let strata: Vec<_> = self.train.iter().map(|s| s.stratum).collect();
+        balanced_order(&strata, n, &mut self.rng)
+    }
+
+    /// Draws the next batch from the seeded epoch order.
+    fn draw(&mut self) -> Result<Vec<usize>> {
+        let mut picked = Vec::with_capacity(self.cfg.batch);
+        for _ in 0..self.cfg.batch {
+            if self.state.order.is_empty() {
+                self.state.order = self.epoch_order();
+                self.state.epoch += 1;
+            }
+            picked.push(self.state.order.pop().ok_or_else(|| TrainError::Input("empty sample order".into()))?);
+        }
+        Ok(picked)
+    }
+
+    /// One optimiser step at learning rate `lr` on the next batch: the batch means of the loss terms and the
+    /// gradient norm before clipping.
+    fn step_terms(&mut self, lr: f64) -> Result<(Terms, f64, usize)> {
+        let picked = self.draw()?;
+        let chunks = balanced_chunks(&picked, self.workers);
+        let cx = StepContext {
+            tok: &self.tok,
+            samples: &self.train,
+            group: &self.group,
+            total: picked.len(),
+            cfg: self.cfg,
+            layers: &self.layers,
+        };
+        let (actor, device) = (&self.actor, &self.device);
         let results: Vec<Result<WorkerStep>> = std::thread::scope(|scope| {
             let handles: Vec<_> = chunks
                 .iter()
                 .map(|chunk| {
-                    let replica = actor.clone().fork(&device);
+                    let replica = actor.clone().fork(device);
                     let cx = &cx;
                     scope.spawn(move || worker_step(&replica, cx, chunk))
                 })
@@ -584,65 +666,110 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
             terms.ce_m += r.terms.ce_m;
             terms.l_mask += r.terms.l_mask;
             terms.l_attn += r.terms.l_attn;
-            acc.accumulate(&actor, r.grads);
+            acc.accumulate(&self.actor, r.grads);
         }
         let grads = acc.grads();
-        let norm = grad_norm(&actor, &grads);
-        let lr = cfg.schedule.at(progress_of(&state));
-        actor = optim.step(lr, actor, grads);
-        state.step += 1;
-        state.samples_seen += picked.len() as u64;
-        state.spent_s = spent_before + session.elapsed().as_secs_f64();
-        let l = &cfg.loss;
-        let (mse_on, attn_on) = (l.raster_images && l.mse != MseMode::Off, l.raster_images && l.attn_distill);
+        let norm = grad_norm(&self.actor, &grads);
+        self.actor = self.optim.step(lr, self.actor.clone(), grads);
+        self.state.step += 1;
+        self.state.samples_seen += picked.len() as u64;
+        Ok((terms, norm, picked.len()))
+    }
+
+    /// One optimiser step at learning rate `lr` (benchmarks; a run uses the schedule).
+    pub fn step(&mut self, lr: f64) -> Result<()> {
+        self.step_terms(lr).map(|_| ())
+    }
+}
+
+/// Trains stage 1 into `out` (creating or resuming the run there).
+pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHooks<'_>) -> Result<SftOutcome> {
+    cfg.validate().map_err(TrainError::Input)?;
+    let say = |m: &str| {
+        tracing::info!("{m}");
+        if let Some(f) = hooks.on_status {
+            f(m);
+        }
+    };
+    let run = RunDir::open(out)?;
+    let resolved = toml::to_string(&Resolved { data_identity: &data.identity, config: cfg })
+        .map_err(|e| TrainError::Input(format!("the configuration does not serialise: {e}")))?;
+    run.write_or_check_config(&resolved)?;
+    let tokenizer = run_codebook(&run, cfg, data)?;
+    let mut t = Trainer::new(cfg, data, &tokenizer, &say)?;
+    let mut checkpoint = run.latest()?;
+    if let Some(ck) = &checkpoint {
+        t.resume(ck)?;
+        say(&format!("resuming from {} (step {})", ck.display(), t.state.step));
+    }
+    let resumed_from = t.state.step;
+    let mut metrics = run.metrics_from(t.state.step)?;
+    let save = |t: &Trainer<'_>| -> Result<PathBuf> {
+        let ck = run.write_checkpoint(t.state.step, cfg.checkpoint.keep_last, cfg.checkpoint.keep_every, |dir| {
+            t.write_checkpoint(dir)
+        })?;
+        if !t.val.is_empty() {
+            run.append_val(&validate(&t.actor.valid(), &t.tok, &t.val, t.state.step)?)?;
+        }
+        Ok(ck)
+    };
+    let l = &cfg.loss;
+    let ce_m_on = l.raster_images;
+    let mse_on = l.raster_images && l.mse != MseMode::Off;
+    let attn_on = l.raster_images && l.attn_distill && !t.layers.is_empty();
+    let mut last = None;
+    while t.progress() < 1.0 {
+        let t0 = Instant::now();
+        let lr = cfg.schedule.at(t.progress());
+        let (terms, norm, n) = t.step_terms(lr)?;
+        // The budget counts optimisation steps only: set-up, checkpoints and validation are not in it.
+        t.state.spent_s += t0.elapsed().as_secs_f64();
         let m = StepMetrics {
-            step: state.step,
+            step: t.state.step,
             lr,
             loss: terms.ce_r
-                + if l.raster_images { l.lambda_meta * terms.ce_m } else { 0.0 }
+                + if ce_m_on { l.lambda_meta * terms.ce_m } else { 0.0 }
                 + if mse_on { l.lambda_mask * terms.l_mask } else { 0.0 }
-                + if attn_on && !layers.is_empty() { l.lambda_attn * terms.l_attn } else { 0.0 },
+                + if attn_on { l.lambda_attn * terms.l_attn } else { 0.0 },
             ce_r: terms.ce_r,
-            ce_m: l.raster_images.then_some(terms.ce_m),
+            ce_m: ce_m_on.then_some(terms.ce_m),
             l_mask: mse_on.then_some(terms.l_mask),
-            l_attn: (attn_on && !layers.is_empty()).then_some(terms.l_attn),
+            l_attn: attn_on.then_some(terms.l_attn),
             grad_norm: norm,
-            samples_per_s: picked.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9),
-            wall_s: state.spent_s,
+            samples_per_s: n as f64 / t0.elapsed().as_secs_f64().max(1e-9),
+            wall_s: t.state.spent_s,
         };
         metrics.append(&m)?;
         if let Some(f) = hooks.on_step {
-            f(&m, progress_of(&state));
+            f(&m, t.progress());
         }
-        let stop = hooks.stop_after == Some(state.step);
         last = Some(m);
-        if stop {
+        if hooks.stop_after == Some(t.state.step) {
             return Ok(SftOutcome {
-                steps: state.step,
+                steps: t.state.step,
                 resumed_from,
                 last,
                 checkpoint,
                 interrupted: true,
-                samples: (train.len(), val.len()),
+                samples: (t.train.len(), t.val.len()),
             });
         }
-        if state.step.is_multiple_of(cfg.checkpoint.every_steps) {
-            checkpoint = Some(save(&actor, &optim, &state)?);
-            say(&format!("checkpoint at step {}", state.step));
+        if t.state.step.is_multiple_of(cfg.checkpoint.every_steps) {
+            checkpoint = Some(save(&t)?);
+            say(&format!("checkpoint at step {}", t.state.step));
         }
     }
-    let at_last = checkpoint.as_ref().and_then(|c| c.file_name()).map(|n| n.to_string_lossy().into_owned())
-        == Some(crate::run::checkpoint_name(state.step));
-    if !at_last {
-        checkpoint = Some(save(&actor, &optim, &state)?);
+    let name = crate::run::checkpoint_name(t.state.step);
+    if checkpoint.as_ref().and_then(|c| c.file_name()).is_none_or(|n| n.to_string_lossy() != name) {
+        checkpoint = Some(save(&t)?);
     }
     Ok(SftOutcome {
-        steps: state.step,
+        steps: t.state.step,
         resumed_from,
         last,
         checkpoint,
         interrupted: false,
-        samples: (train.len(), val.len()),
+        samples: (t.train.len(), t.val.len()),
     })
 }
 
@@ -652,12 +779,13 @@ mod tests {
     use drivestack_scene::Map;
     use drivestack_world::{generate_world, WorldConfig};
 
-    /// A 2-log world of 9 s (fast in debug builds): its scenes and maps.
+    /// 6 scenes of a 2-log world of 9 s (fast in debug builds; 3 steps of 2 samples per epoch, so that a resumed
+    /// run crosses an epoch and reshuffles with the restored RNG) and its maps.
     fn world() -> (Vec<drivestack_scene::Scene>, BTreeMap<String, Map>) {
         let cfg = WorldConfig { log_duration_s: 9.0, warmup_s: 2.0, maps: 1, ..WorldConfig::default() };
         let w = generate_world(&cfg, 5, 2, |_| ()).expect("the small world simulates");
         let maps = w.maps.iter().map(|m| (m.name.clone(), Map::new(m.clone()))).collect();
-        let scenes = w.logs.iter().flat_map(|l| l.scenes.iter().cloned()).take(12).collect();
+        let scenes = w.logs.iter().flat_map(|l| l.scenes.iter().cloned()).take(6).collect();
         (scenes, maps)
     }
 
@@ -687,10 +815,21 @@ mod tests {
     }
 
     #[test]
+    fn balanced_sampling_draws_every_stratum_about_equally() {
+        // 9 samples of one stratum, 1 of another: each stratum gets about half of the draws.
+        let strata = [0, 0, 0, 0, 0, 0, 0, 0, 0, 1];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let order = balanced_order(&strata, 20_000, &mut rng);
+        let rare = order.iter().filter(|&&i| i == 9).count() as f64 / order.len() as f64;
+        assert!((rare - 0.5).abs() < 0.02, "the rare stratum got {rare:.3} of the draws");
+        assert!(order.iter().all(|&i| i < strata.len()));
+    }
+
+    #[test]
     fn a_killed_run_resumes_onto_the_uninterrupted_curve() {
         let (scenes, maps) = world();
         let data = SftData {
-            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5) },
+            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None },
             val: None,
             identity: "test world".into(),
             codebook: None,
@@ -740,7 +879,7 @@ mod tests {
     fn each_table_vi_switch_changes_exactly_its_terms() {
         let (scenes, maps) = world();
         let data = SftData {
-            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5) },
+            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None },
             val: None,
             identity: "test world".into(),
             codebook: None,

@@ -223,6 +223,10 @@ pub enum BenchCommand {
     /// `actor_further_candidate` (ms).
     #[cfg(feature = "model")]
     Actor(crate::commands::inspect::BenchActorArgs),
+    /// Stage-1 training speed: `train_step_<preset>` (ms per optimiser step of the preset's default batch:
+    /// forward, backward and AdamW with every L_SFT term) and `train_samples_per_s_<preset>`.
+    #[cfg(feature = "model")]
+    Train(crate::commands::train::BenchTrainArgs),
 }
 
 #[derive(Debug, Args)]

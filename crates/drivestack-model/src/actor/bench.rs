@@ -83,8 +83,13 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
             let _ = p.logits.clone().sum().into_data();
             Ok(p)
         })?;
-        let token = prefix.logits.clone().argmax(1).into_data().try_to_vec::<i64>().unwrap_or_default();
-        let first_id = token.first().copied().unwrap_or(0) as u32;
+        let token =
+            prefix.logits.clone().argmax(1).into_data().convert::<i64>().try_to_vec::<i64>().map_err(|e| {
+                ModelError::Input(format!("bench actor: the prefill's argmax does not read back: {e:?}"))
+            })?;
+        let first_id =
+            *token.first().ok_or_else(|| ModelError::Input("bench actor: the prefill returned no logits row".into()))?
+                as u32;
         let mut cache = prefix.cache.clone();
         let (_, step) = time(|| Ok(actor.vlm.decode(&[first_id], &mut cache)?.sum().into_data()))?;
         let (_, first) = time(|| actor.decode_actions(&prefix, ActionDecoding::Greedy))?;

@@ -275,7 +275,7 @@ impl Actor {
         let mut vlm = Qwen3Vl::load_dir(dir, device)?;
         let need = config.vocab.len() as usize;
         if vlm.config.text.vocab_size < need {
-            extend_vocab(&mut vlm, need, seed);
+            extend_vocab(&mut vlm, need, seed)?;
         }
         config.vlm = vlm.config.clone();
         let special = SpecialIds::from_tokenizer(tokenizer)?;
@@ -648,15 +648,18 @@ fn sample(logits: &[f32], temperature: f32, rng: &mut ChaCha8Rng) -> usize {
 }
 
 /// Appends rows for ids `[V, new)` to the embedding (and columns to the head): `N(0, s²)` with `s` the embedding's
-/// own standard deviation, seeded; a tied head gets the same new rows.
-pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) {
+/// own standard deviation, seeded; a tied head gets the same new rows. Errors when the embedding cannot be read
+/// back as f32 (its statistics would be made up).
+pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) -> Result<()> {
     let device = vlm.device();
     let embed = vlm.text.embed_tokens.val();
     let [v, d] = embed.dims();
     if new <= v {
-        return;
+        return Ok(());
     }
-    let host: Vec<f32> = embed.clone().into_data().try_to_vec::<f32>().unwrap_or_default();
+    let host: Vec<f32> = embed.clone().into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| {
+        ModelError::Input(format!("extending the vocabulary: the token embedding does not read back as f32: {e:?}"))
+    })?;
     let mean = host.iter().map(|&x| x as f64).sum::<f64>() / host.len().max(1) as f64;
     let var = host.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / host.len().max(1) as f64;
     let mut init = Init::new(seed, &device);
@@ -669,6 +672,7 @@ pub fn extend_vocab(vlm: &mut Qwen3Vl, new: usize, seed: u64) {
     let embed = Tensor::cat(vec![embed, rows], 0);
     vlm.text.embed_tokens = Param::from_tensor(Tensor::from_data(embed.into_data(), &device));
     vlm.config.text.vocab_size = new;
+    Ok(())
 }
 
 /// Mean cross-entropy of the action logits `[B, T, V]` against `targets[b][t]` (the 2S ids and the end id).

@@ -13,10 +13,15 @@ pub(crate) const TMP_SUFFIX: &str = ".tmp";
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory (a name unique to this process and
-/// call, so that threads never share one), fsync, rename. The temporary name never reaches the output.
-/// Public so that other crates writing next to datasets (e.g. metric cache directories) share one implementation.
-pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().unwrap_or_else(|| Path::new("."));
+/// call, so that threads never share one), fsync, rename, then a best-effort fsync of the directory so that the
+/// rename survives a crash. The temporary name never reaches the output; it is removed on failure. The one
+/// atomic writer of the workspace: every crate that writes files users keep (datasets, caches, checkpoints,
+/// codebooks, pictures, reports) goes through it and maps the I/O error into its own error type.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
     let tmp = dir.join(format!(".{name}.{}.{n}{TMP_SUFFIX}", std::process::id()));
@@ -27,10 +32,19 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
         drop(f);
         fs::rename(&tmp, path)
     };
-    write().map_err(|e| {
+    write().inspect_err(|_| {
         let _ = fs::remove_file(&tmp);
-        DatasetError::io(path, e)
-    })
+    })?;
+    // Best effort: not every platform can open a directory.
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// [`write_atomically`] with the dataset's error (naming `path`).
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomically(path, bytes).map_err(|e| DatasetError::io(path, e))
 }
 
 /// Fsyncs a directory so that renames into it survive a crash (a no-op where directories cannot be opened).

@@ -60,7 +60,7 @@ mod writer;
 
 pub use check::{check, CheckReport, Problem};
 pub use error::DatasetError;
-pub use fsutil::{atomic_write, fnv1a64};
+pub use fsutil::{atomic_write, fnv1a64, write_atomically};
 pub use manifest::{
     image_rel_path, map_rel_path, scene_rel_path, teacher_image_rel_path, Counts, FileEntry, LogEntry, Manifest,
     MANIFEST_FILE, TEACHER_DIR_SUFFIX,

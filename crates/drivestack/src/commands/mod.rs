@@ -45,5 +45,7 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Bench(BenchCommand::Model(a)) => inspect::bench_model(&a),
         #[cfg(feature = "model")]
         Command::Bench(BenchCommand::Actor(a)) => inspect::bench_actor(&a),
+        #[cfg(feature = "model")]
+        Command::Bench(BenchCommand::Train(a)) => train::bench(&a),
     }
 }

@@ -131,7 +131,8 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         Some(p) => p.clone(),
         None => std::env::temp_dir().join(format!("drivestack-score-{}-{split}.csv", baseline.cli_name())),
     };
-    std::fs::write(&csv_path, scores.to_csv()).with_context(|| format!("writing {}", csv_path.display()))?;
+    drivestack_scene::dataset::write_atomically(&csv_path, scores.to_csv().as_bytes())
+        .with_context(|| format!("writing {}", csv_path.display()))?;
     if args.json {
         let values = summary.means.columns();
         let mut v = json!({"planner": baseline.cli_name(), "split": split, "scenes": summary.scenes,

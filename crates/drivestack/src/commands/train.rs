@@ -13,6 +13,8 @@ use drivestack_train::sample::SceneSource;
 use drivestack_train::{train_sft, Budget, SftConfig, SftData, SftHooks, StepMetrics};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::bench::Measurement;
+
 /// Training stages.
 #[derive(Debug, Subcommand)]
 pub enum TrainCommand {
@@ -63,6 +65,9 @@ pub struct SftArgs {
     /// Seed of the weights, the sample order and the codebook.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Balanced sampling over driving commands and perception situations (`data.balanced`).
+    #[arg(long)]
+    pub balanced: bool,
     /// Print one JSON object per step instead of a progress bar.
     #[arg(long)]
     pub json: bool,
@@ -88,6 +93,9 @@ pub struct EvalArgs {
     /// Score without navsim's human penalty filter.
     #[arg(long)]
     pub no_human_filter: bool,
+    /// Evaluate the run's checkpoint with the lowest validation cross-entropy instead of its newest.
+    #[arg(long)]
+    pub best: bool,
     /// Print exactly one JSON summary object.
     #[arg(long)]
     pub json: bool,
@@ -138,6 +146,9 @@ fn resolve(args: &SftArgs) -> Result<SftConfig> {
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
+    if args.balanced {
+        cfg.data.balanced = true;
+    }
     if let Err(e) = cfg.validate() {
         bail!("{e}");
     }
@@ -163,8 +174,13 @@ fn sft(args: &SftArgs) -> Result<ExitCode> {
         _ => None,
     };
     let data = SftData {
-        train: SceneSource { scenes: &train.scenes, maps: &train.maps, world_seed: seed },
-        val: val.as_ref().map(|v| SceneSource { scenes: &v.scenes, maps: &v.maps, world_seed: seed }),
+        train: SceneSource { scenes: &train.scenes, maps: &train.maps, world_seed: seed, images: Some(ds.dir()) },
+        val: val.as_ref().map(|v| SceneSource {
+            scenes: &v.scenes,
+            maps: &v.maps,
+            world_seed: seed,
+            images: Some(ds.dir()),
+        }),
         identity: identity(&args.dataset)?,
         codebook: args.codebook.clone(),
     };
@@ -223,15 +239,15 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         crate::commands::score::progress_bar(n * 6, "planning and scoring")
     };
     let opts = V2Options { human_filter: !args.no_human_filter };
-    let report = drivestack_train::eval::evaluate_checkpoint(
-        &args.checkpoint,
-        &set,
-        &train,
-        ds.manifest().seed,
-        args.knn,
-        opts,
-        &|| bar.inc(1),
-    )?;
+    let checkpoint =
+        if args.best { drivestack_train::eval::best_checkpoint(&args.checkpoint)? } else { args.checkpoint.clone() };
+    let inputs = drivestack_train::eval::EvalInputs {
+        set: &set,
+        train: &train,
+        world_seed: ds.manifest().seed,
+        images: Some(ds.dir()),
+    };
+    let report = drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let out = args.out.clone().unwrap_or_else(|| report.checkpoint.clone());
     let [csv, txt] = report.write(&out)?;
@@ -247,5 +263,33 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         print!("{}", report.table());
         println!("\n{} scenes of split `{}`; written: {} and {}", s.scenes, args.split, csv.display(), txt.display());
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Debug, Args)]
+pub struct BenchTrainArgs {
+    /// Actor preset (`tiny`, `small`).
+    #[arg(long, default_value = "small")]
+    pub preset: String,
+    /// Measured steps (after one warm-up step).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn bench(args: &BenchTrainArgs) -> Result<ExitCode> {
+    let b = drivestack_train::bench::run(&args.preset, args.runs)
+        .with_context(|| format!("benchmarking stage-1 steps of the `{}` preset", args.preset))?;
+    let per_s: Vec<f64> = b.step_ms.iter().map(|ms| b.batch as f64 / (ms / 1e3)).collect();
+    Measurement::from_values(&format!("train_step_{}", b.preset), "ms", &b.step_ms)
+        .with("batch", b.batch)
+        .with("workers", b.workers)
+        .print(args.json);
+    Measurement::from_values(&format!("train_samples_per_s_{}", b.preset), "samples/s", &per_s)
+        .with("batch", b.batch)
+        .with("workers", b.workers)
+        .print(args.json);
     Ok(ExitCode::SUCCESS)
 }
