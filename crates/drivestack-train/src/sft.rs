@@ -789,6 +789,16 @@ mod tests {
         (scenes, maps)
     }
 
+    /// The training data of a test run: `scenes`, no validation, a fitted codebook.
+    fn data<'a>(scenes: &'a [drivestack_scene::Scene], maps: &'a BTreeMap<String, Map>) -> SftData<'a> {
+        SftData {
+            train: SceneSource { scenes, maps, world_seed: Some(5), images: None },
+            val: None,
+            identity: "test world".into(),
+            codebook: None,
+        }
+    }
+
     fn tiny(steps: u64) -> SftConfig {
         let mut c = SftConfig::for_preset("tiny");
         c.batch = 2;
@@ -828,12 +838,7 @@ mod tests {
     #[test]
     fn a_killed_run_resumes_onto_the_uninterrupted_curve() {
         let (scenes, maps) = world();
-        let data = SftData {
-            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None },
-            val: None,
-            identity: "test world".into(),
-            codebook: None,
-        };
+        let data = data(&scenes, &maps);
         let cfg = tiny(5);
         let tmp = tempfile::tempdir().expect("temp dir");
         let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
@@ -878,12 +883,7 @@ mod tests {
     #[test]
     fn each_table_vi_switch_changes_exactly_its_terms() {
         let (scenes, maps) = world();
-        let data = SftData {
-            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None },
-            val: None,
-            identity: "test world".into(),
-            codebook: None,
-        };
+        let data = data(&scenes, &maps);
         let tmp = tempfile::tempdir().expect("temp dir");
         let first = |name: &str, f: &dyn Fn(&mut SftConfig)| -> StepMetrics {
             let mut c = tiny(1);
