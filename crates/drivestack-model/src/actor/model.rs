@@ -226,7 +226,7 @@ impl Actor {
     /// A fresh actor for training from scratch: the decoder and vision tower in the usual transformer
     /// initialisation ([`training_weights`]: std 0.02, residual projections scaled by `1/√(2·layers)`), the BEV
     /// parts from `seed + 1`. With the O(1) test checkpoint instead ([`crate::checkpoint::random_weights`] with
-    /// the embedding rescaled to 0.02), the `small_sft` example's held-out ADE / FDE after 330 steps was
+    /// the embedding rescaled to 0.02), the first SFT recipe's held-out ADE / FDE after 330 steps was
     /// 1.66 / 3.03 m; with this one 1.31 / 2.37 m.
     pub fn new(config: ActorConfig, special: SpecialIds, seed: u64, device: &Device) -> Result<Self> {
         config.validate().map_err(ModelError::Input)?;

@@ -142,7 +142,7 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
             let mut small = from_scratch(vlm, bev, 512, 64, 256, (256, 128), cams)?;
             // A from-scratch decoder learns the ego state from one embedded token much sooner than from digit
             // tokens (the trained tokenizer splits `5.3` into three): after the same 650 SFT steps of the
-            // `small_sft` example's default recipe, held-out ADE / FDE 0.64 / 1.30 m against 1.02 / 2.37 m with the
+            // first SFT recipe (the example that `drivestack-train` replaced), held-out ADE / FDE 0.64 / 1.30 m against 1.02 / 2.37 m with the
             // text form (EPDMS 0.742 against 0.710; both while a tied head still drifted from the embedding).
             small.config.ego = EgoEncoding::Embedding;
             Ok(small)
