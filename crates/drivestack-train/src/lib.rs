@@ -3,8 +3,8 @@
 //! (paper §3.3) — with its losses, schedule, resumable run directories, and the evaluation of a run's
 //! checkpoint on the benchmark.
 //!
-//! Partial: stages 2 and 3, the `paper` preset (Qwen3-VL weights), balanced sampling, reading stored dataset
-//! images and `--best` checkpoint selection are not here yet.
+//! Partial: stages 2 and 3, the `paper` preset (Qwen3-VL weights), padded batches of different prompt layouts
+//! (samples are grouped by layout instead) and decoding through the generic generation stack are not here yet.
 
 pub mod bench;
 pub mod config;

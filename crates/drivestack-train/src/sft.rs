@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use drivestack_model::actor::presets::preset;
-use drivestack_model::actor::{action_cross_entropy, Actor, ActorConfig, ActorRequest, BatchItem, BevMode};
+use drivestack_model::actor::{action_cross_entropy, Actor, ActorConfig, ActorRequest, BatchItem, BevMode, SpecialIds};
 use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::{Module, ModuleVisitor, Param};
 use drivestack_model::burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
@@ -142,7 +142,8 @@ struct Resolved<'a> {
 }
 
 /// The actor configuration of a run: the preset with its head sized to the codebook and the BEV switch.
-pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(ActorConfig, TextTokenizer, Actor0)> {
+/// Returns the configuration, the preset's text tokenizer and its marker ids.
+pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(ActorConfig, TextTokenizer, SpecialIds)> {
     if cfg.preset == "paper" {
         return Err(TrainError::Input(
             "preset `paper` (Qwen3-VL weights via --init-vlm) is not wired into the stage-1 trainer yet; use `tiny` \
@@ -164,12 +165,7 @@ pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(Act
         BevSwitch::Deepstack => BevMode::DeepStack,
     };
     config.validate().map_err(TrainError::Input)?;
-    Ok((config, tok, Actor0 { special: p.special }))
-}
-
-/// What building a fresh actor needs besides its configuration.
-pub struct Actor0 {
-    special: drivestack_model::actor::SpecialIds,
+    Ok((config, tok, p.special))
 }
 
 /// The codebook a run trains against when it has none yet: `--codebook DIR`, else one fitted on the training
@@ -481,7 +477,7 @@ impl<'c> Trainer<'c> {
     /// Renders the samples and builds a fresh actor and optimiser for `cfg` against `tokenizer`.
     fn new(cfg: &'c SftConfig, data: &SftData<'_>, tokenizer: &ActionTokenizer, say: &dyn Fn(&str)) -> Result<Self> {
         cfg.validate().map_err(TrainError::Input)?;
-        let (config, tok, a0) = actor_config(cfg, tokenizer)?;
+        let (config, tok, special) = actor_config(cfg, tokenizer)?;
         say(&format!(
             "codebook {} × {}; actor preset `{}` ({:?})",
             tokenizer.vocabulary().scales,
@@ -509,7 +505,7 @@ impl<'c> Trainer<'c> {
         }
         say(&format!("{} training and {} validation samples rendered", train.len(), val.len()));
         let device: Device = cpu_device().autodiff();
-        let actor = Actor::new(config.clone(), a0.special, cfg.seed, &device)?;
+        let actor = Actor::new(config.clone(), special, cfg.seed, &device)?;
         let group = layout_groups(&actor, &tok, &train)?;
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let workers = if cfg.workers == 0 { cores } else { cfg.workers }.clamp(1, cfg.batch);
