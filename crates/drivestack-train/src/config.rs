@@ -43,8 +43,8 @@ pub struct LossConfig {
     pub tau: f64,
     /// γ of the mask weights (2).
     pub gamma: f64,
-    /// T_a, the sharpening temperature of the attention distributions. The paper gives no value; 0.5 sharpens
-    /// the averaged maps (which are flat after averaging heads and queries) without making them one-hot.
+    /// T_a, the sharpening temperature of the attention distributions. The paper gives no value; 0.5 (< 1
+    /// sharpens) is a choice, not tuned.
     pub t_attn: f64,
     /// Decoder layers of `L_attn` ({0, 1, 2}; layers the decoder does not have are skipped).
     pub attn_layers: Vec<usize>,

@@ -141,19 +141,23 @@ struct Resolved<'a> {
     config: &'a SftConfig,
 }
 
+/// A preset the trainer can build from scratch, with its own text tokenizer. A preset without one (`paper`,
+/// whose tokenizer and weights come from a Qwen3-VL checkpoint) is refused: `--init-vlm` is not wired yet.
+fn trainable_preset(name: &str) -> Result<(drivestack_model::actor::presets::ActorPreset, TextTokenizer)> {
+    let mut p = preset(name)?;
+    let tok = p.tokenizer.take().ok_or_else(|| {
+        TrainError::Input(format!(
+            "preset `{name}` starts from Qwen3-VL weights (--init-vlm), which the stage-1 trainer does not load \
+             yet; use `tiny` or `small`"
+        ))
+    })?;
+    Ok((p, tok))
+}
+
 /// The actor configuration of a run: the preset with its head sized to the codebook and the BEV switch.
 /// Returns the configuration, the preset's text tokenizer and its marker ids.
 pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(ActorConfig, TextTokenizer, SpecialIds)> {
-    if cfg.preset == "paper" {
-        return Err(TrainError::Input(
-            "preset `paper` (Qwen3-VL weights via --init-vlm) is not wired into the stage-1 trainer yet; use `tiny` \
-             or `small`"
-                .into(),
-        ));
-    }
-    let p = preset(&cfg.preset)?;
-    let tok =
-        p.tokenizer.ok_or_else(|| TrainError::Input(format!("preset `{}` has no tokenizer of its own", cfg.preset)))?;
+    let (p, tok) = trainable_preset(&cfg.preset)?;
     let mut config = p.config.clone();
     let v = tokenizer.vocabulary();
     config.vocab.scales = v.scales;
@@ -172,7 +176,7 @@ pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(Act
 /// experts. Its layout follows the preset's vocabulary (base and end id).
 fn new_codebook(cfg: &SftConfig, data: &SftData<'_>) -> Result<StoredCodebook> {
     let cb_err = |d: &Path, e: drivestack_tokenizer::CodebookError| TrainError::file(d, e.to_string());
-    let base = preset(if cfg.preset == "paper" { "small" } else { &cfg.preset })?.config.vocab;
+    let base = trainable_preset(&cfg.preset)?.0.config.vocab;
     Ok(match &data.codebook {
         Some(src) => {
             let s = drivestack_tokenizer::load(src).map_err(|e| cb_err(src, e))?;
@@ -391,34 +395,38 @@ fn worker_step(actor: &Actor, cx: &StepContext<'_>, chunk: &[usize]) -> Result<W
 
 /// The global L2 norm of `grads` over `actor`'s parameters.
 fn grad_norm(actor: &Actor, grads: &GradientsParams) -> f64 {
+    // The squared norms stay on the device; one read per step (not one per parameter tensor).
     struct Norm<'a> {
         grads: &'a GradientsParams,
-        sum: f64,
+        squares: Vec<Tensor<1>>,
     }
     impl ModuleVisitor for Norm<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             if let Some(g) = self.grads.get::<D>(param.id) {
-                self.sum += g.powi_scalar(2).sum().into_scalar::<f32>() as f64;
+                self.squares.push(g.powi_scalar(2).sum().reshape([1]));
             }
         }
     }
-    let mut v = Norm { grads, sum: 0.0 };
+    let mut v = Norm { grads, squares: Vec::new() };
     actor.visit(&mut v);
-    v.sum.sqrt()
+    if v.squares.is_empty() {
+        return 0.0;
+    }
+    (Tensor::cat(v.squares, 0).sum().into_scalar::<f32>() as f64).sqrt()
 }
 
 /// Teacher-forced validation on the real images: mean cross-entropy and token accuracy.
 fn validate(actor: &Actor, tok: &TextTokenizer, val: &[Sample], step: u64) -> Result<ValRecord> {
     let (mut ce, mut hit, mut seen) = (0.0f64, 0usize, 0usize);
     for s in val {
-        let mut obs = s.obs.clone();
-        obs.raster_front = None;
+        // Validation samples are built unpaired: the forward pass is the real image's alone.
+        let obs = &s.obs;
         let req = ActorRequest {
             targets: Some(s.target[..TOKENS_PER_TRAJECTORY].to_vec()),
             action_logits: true,
             ..Default::default()
         };
-        let out = actor.forward(tok, &obs, &req)?;
+        let out = actor.forward(tok, obs, &req)?;
         let logits = out.action_logits.ok_or_else(|| TrainError::Input("no action logits".into()))?;
         let pred: Vec<i64> = logits
             .clone()
@@ -870,9 +878,7 @@ mod tests {
         let params = ck.join("params.bpk");
         let bytes = std::fs::read(&params).expect("reads");
         std::fs::write(&params, &bytes[..bytes.len() / 2]).expect("truncates");
-        let mut longer = cfg.clone();
-        longer.budget = Budget::Steps(5);
-        let err = train_sft(&b, &longer, &data, &SftHooks::default()).expect_err("truncated checkpoint");
+        let err = train_sft(&b, &cfg, &data, &SftHooks::default()).expect_err("truncated checkpoint");
         assert!(err.to_string().contains("params.bpk"), "{err}");
     }
 

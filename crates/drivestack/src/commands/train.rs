@@ -118,9 +118,7 @@ fn resolve(args: &SftArgs) -> Result<SftConfig> {
         None => SftConfig::for_preset(args.preset.as_deref().unwrap_or("small")),
     };
     if let Some(p) = &args.preset {
-        if args.config.is_some() {
-            cfg.preset = p.clone();
-        }
+        cfg.preset = p.clone();
     }
     if let Some(s) = &args.split {
         cfg.data.split = s.clone();
