@@ -1,7 +1,11 @@
 //! Generation with the KV cache: greedy and seeded sampling (temperature, top-k, top-p, in Hugging Face's order),
-//! a logits-processor hook (where a grammar mask plugs in), and several continuations of one prefill that share
-//! its keys and values instead of recomputing the prefix.
+//! a logits-processor hook (where a grammar mask plugs in), several continuations of one prefill that share its
+//! keys and values instead of recomputing the prefix, and the log-probability of every chosen token (what GRPO's
+//! ratio and KL need). One decoding loop, [`decode_rows`], serves the plain model and the actor.
 
+use std::ops::Range;
+
+use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -47,8 +51,17 @@ impl GenerateConfig {
 
 /// Edits the next-token logits of one row before the choice (e.g. sets forbidden tokens to `-inf`).
 pub trait LogitsProcessor {
-    /// `row`: the continuation index; `generated`: the tokens that row produced so far; `logits`: `[V]`.
+    /// `row`: the continuation index; `generated`: the tokens that row produced so far; `logits`: the logits of
+    /// the step's [`LogitsProcessor::window`] (`[V]` without one).
     fn process(&mut self, row: usize, generated: &[u32], logits: &mut [f32]);
+
+    /// The ids that step `step` may choose from, when they are one contiguous range shared by every row: only
+    /// that slice of the logits is read back from the device (a 64-id slice of a 150k vocabulary), and
+    /// [`LogitsProcessor::process`], the sampler and the log-probability see the slice — the same choice as
+    /// masking every other id to `-inf`. `None` (the default): the whole vocabulary.
+    fn window(&self, _step: usize) -> Option<Range<u32>> {
+        None
+    }
 }
 
 impl<F: FnMut(usize, &[u32], &mut [f32])> LogitsProcessor for F {
@@ -150,8 +163,34 @@ pub struct Prefix {
 pub struct Generation {
     /// New tokens per continuation (stop token included, nothing after it).
     pub tokens: Vec<Vec<u32>>,
-    /// Per continuation, the (processed) logits that chose each token, `[steps][V]`.
+    /// Per continuation, the (processed) logits that chose each token, `[steps][V]` (the window's slice when the
+    /// processor gives one).
     pub logits: Vec<Vec<Vec<f32>>>,
+    /// Per continuation, `log p(token)` of each chosen token under the distribution it was drawn from:
+    /// `log_softmax(processed logits / temperature)` (temperature 1 for greedy). Top-k / top-p truncation is not
+    /// part of it, so a policy-gradient ratio recomputed by teacher forcing matches it only for plain sampling.
+    pub logprobs: Vec<Vec<f32>>,
+}
+
+/// `log softmax(logits / temperature)[index]`, in f64 (ids at `-inf` take no mass).
+pub fn log_prob(logits: &[f32], index: usize, temperature: f32) -> f32 {
+    let t = if temperature > 0.0 { temperature as f64 } else { 1.0 };
+    let mx = logits.iter().copied().filter(|x| x.is_finite()).fold(f32::NEG_INFINITY, f32::max) as f64;
+    if !mx.is_finite() {
+        return f32::NEG_INFINITY;
+    }
+    let z: f64 = logits.iter().filter(|x| x.is_finite()).map(|&x| ((x as f64 - mx) / t).exp()).sum();
+    ((logits[index] as f64 - mx) / t - z.ln()) as f32
+}
+
+impl Sampling {
+    /// The temperature the tokens are drawn at (1 for greedy).
+    pub fn temperature(&self) -> f32 {
+        match *self {
+            Sampling::Greedy => 1.0,
+            Sampling::Sample { temperature, .. } => temperature,
+        }
+    }
 }
 
 /// Runs the prompt once (one row) and keeps its cache.
@@ -175,29 +214,68 @@ pub fn continue_prefix(
     prefix: &Prefix,
     samplers: &mut [Sampler],
     config: &GenerateConfig,
+    processor: Option<&mut dyn LogitsProcessor>,
+) -> Result<Generation> {
+    let n = samplers.len();
+    if n == 0 || config.max_new_tokens == 0 {
+        return Ok(Generation {
+            tokens: vec![Vec::new(); n],
+            logits: vec![Vec::new(); n],
+            logprobs: vec![Vec::new(); n],
+        });
+    }
+    let v = prefix.last_logits.len();
+    let first: Vec<f32> = (0..n).flat_map(|_| prefix.last_logits.iter().copied()).collect();
+    let first = Tensor::<2>::from_data(TensorData::new(first, [n, v]), &model.device());
+    let mut cache = prefix.cache.fork(0, n);
+    decode_rows(first, |next| model.decode(next, &mut cache), samplers, config, processor)
+}
+
+/// The decoding loop every generator shares: `first` `[n, V]` holds the logits that predict each row's first new
+/// token, `feed` takes one token per row and returns the next logits `[n, V]` (a decoder step with its cache).
+/// Row r chooses with `samplers[r]` after `processor`; a row that emitted a stop token is finished (it is fed
+/// token 0 while others go on, and nothing more is recorded for it). The last token is not fed: its logits would
+/// only predict what comes after the budget.
+pub fn decode_rows(
+    first: Tensor<2>,
+    mut feed: impl FnMut(&[u32]) -> Result<Tensor<2>>,
+    samplers: &mut [Sampler],
+    config: &GenerateConfig,
     mut processor: Option<&mut dyn LogitsProcessor>,
 ) -> Result<Generation> {
     let n = samplers.len();
-    let mut gen = Generation { tokens: vec![Vec::new(); n], logits: vec![Vec::new(); n] };
+    let mut gen =
+        Generation { tokens: vec![Vec::new(); n], logits: vec![Vec::new(); n], logprobs: vec![Vec::new(); n] };
     if n == 0 || config.max_new_tokens == 0 {
         return Ok(gen);
     }
-    let v = prefix.last_logits.len();
-    let mut cache = prefix.cache.fork(0, n);
-    let mut step_logits: Vec<Vec<f32>> = vec![prefix.last_logits.clone(); n];
+    let [rows, v] = first.dims();
+    if rows != n {
+        return Err(ModelError::Input(format!("{rows} rows of logits for {n} samplers")));
+    }
+    let mut logits = first;
     let mut done = vec![false; n];
     for step in 0..config.max_new_tokens {
+        let window = processor.as_deref().and_then(|p| p.window(step)).unwrap_or(0..v as u32);
+        if window.start >= window.end || window.end as usize > v {
+            return Err(ModelError::Input(format!("step {step} allows ids {window:?} of a {v}-id vocabulary")));
+        }
+        let width = (window.end - window.start) as usize;
+        let slice = if width == v { logits } else { logits.narrow(1, window.start as usize, width) };
+        let host = slice.try_into_vec_as::<f32>().map_err(|e| ModelError::Input(format!("logits readback: {e:?}")))?;
         let mut next = vec![0u32; n];
         for r in 0..n {
             if done[r] {
                 continue;
             }
-            let logits = &mut step_logits[r];
+            let mut row = host[r * width..(r + 1) * width].to_vec();
             if let Some(p) = processor.as_deref_mut() {
-                p.process(r, &gen.tokens[r], logits);
+                p.process(r, &gen.tokens[r], &mut row);
             }
-            let tok = samplers[r].pick(logits);
-            gen.logits[r].push(logits.clone());
+            let k = samplers[r].pick(&row) as usize;
+            let tok = window.start + k as u32;
+            gen.logprobs[r].push(log_prob(&row, k, samplers[r].sampling.temperature()));
+            gen.logits[r].push(row);
             gen.tokens[r].push(tok);
             next[r] = tok;
             if config.eos_token_ids.contains(&tok) {
@@ -207,11 +285,7 @@ pub fn continue_prefix(
         if step + 1 == config.max_new_tokens || done.iter().all(|&d| d) {
             break;
         }
-        let logits = model.decode(&next, &mut cache)?;
-        let flat = logits.try_into_vec_as::<f32>().map_err(|e| ModelError::Input(format!("logits readback: {e:?}")))?;
-        for (r, row) in step_logits.iter_mut().enumerate() {
-            row.copy_from_slice(&flat[r * v..(r + 1) * v]);
-        }
+        logits = feed(&next)?;
     }
     Ok(gen)
 }
@@ -295,6 +369,17 @@ mod tests {
             seen[s.pick(&logits) as usize] = true;
         }
         assert_eq!(seen, [true, true, false, false, false]);
+    }
+
+    #[test]
+    fn log_probabilities_follow_the_tempered_softmax() {
+        // softmax([0, ln 3]) = [1/4, 3/4]; a masked id takes no mass; temperature 2 halves the logits.
+        let l = [0.0f32, 3f32.ln(), f32::NEG_INFINITY];
+        assert!((log_prob(&l, 1, 1.0) - 0.75f32.ln()).abs() < 1e-6);
+        assert!((log_prob(&l, 0, 1.0) - 0.25f32.ln()).abs() < 1e-6);
+        assert_eq!(log_prob(&l, 2, 1.0), f32::NEG_INFINITY);
+        let want = (3f64.sqrt() / (1.0 + 3f64.sqrt())).ln() as f32;
+        assert!((log_prob(&l, 1, 2.0) - want).abs() < 1e-6);
     }
 
     #[test]

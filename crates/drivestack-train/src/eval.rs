@@ -159,7 +159,7 @@ pub fn evaluate_checkpoint(
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
         let prefix = actor.prefill(&tok, &obs)?;
-        let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.into_iter().next().unwrap_or_default();
+        let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens.into_iter().next().unwrap_or_default();
         let plan = trajectory_of(&codebook, &ids)
             .map(|t| t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>())
             .map_err(|e| e.to_string());

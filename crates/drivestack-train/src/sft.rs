@@ -3,8 +3,8 @@
 //! Each optimiser step draws `batch` samples (a seeded shuffle, epoch after epoch), splits them over
 //! data-parallel threads that each own a replica of the actor and its autodiff graph, sums their gradients
 //! (mathematically the batch's gradient) and takes one AdamW step at the schedule's learning rate. Within a
-//! thread, samples of equal prompt layout share one batched forward pass; with `raster_images` each sample is
-//! two rows of it (real, teacher). The loss is [`crate::losses`]' `L_SFT`, every term logged on its own.
+//! thread, its samples share one batched forward pass (shorter prompts padded with masked tokens); with
+//! `raster_images` each sample is two rows of it (real, teacher). The loss is [`crate::losses`]' `L_SFT`, every term logged on its own.
 //!
 //! The run lives in a [`RunDir`]: a re-run of the same command resumes from the newest checkpoint with the
 //! same weights, optimiser state, sample order and RNG position, and so writes the same loss curve an
@@ -256,22 +256,6 @@ fn balanced_order<K: Ord>(strata: &[K], n: usize, rng: &mut ChaCha8Rng) -> Vec<u
         .collect()
 }
 
-/// Groups sample indices by prompt layout: samples of one group can share a batched forward pass.
-fn layout_groups(actor: &Actor, tok: &TextTokenizer, samples: &[Sample]) -> Result<Vec<usize>> {
-    let mut keys: Vec<(Vec<u8>, usize)> = Vec::new();
-    let mut group = Vec::with_capacity(samples.len());
-    for s in samples {
-        let l = actor.layout(tok, &s.obs, Some(&s.target[..TOKENS_PER_TRAJECTORY]))?;
-        let key = (l.types, l.ego.unwrap_or(usize::MAX));
-        let g = keys.iter().position(|k| *k == key).unwrap_or_else(|| {
-            keys.push(key);
-            keys.len() - 1
-        });
-        group.push(g);
-    }
-    Ok(group)
-}
-
 /// `items` cut into `n` consecutive chunks whose sizes differ by at most one.
 fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
     let n = n.clamp(1, items.len().max(1));
@@ -304,8 +288,6 @@ struct WorkerStep {
 struct StepContext<'a> {
     tok: &'a TextTokenizer,
     samples: &'a [Sample],
-    /// Prompt-layout group of every sample.
-    group: &'a [usize],
     /// Samples in the whole batch.
     total: usize,
     cfg: &'a SftConfig,
@@ -313,9 +295,9 @@ struct StepContext<'a> {
     layers: &'a [usize],
 }
 
-/// `L_SFT` of `members` (indices into `samples`, one prompt layout) on `actor`, weighted by their share of the
-/// batch of `total` samples, with each term's weighted value.
-fn group_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<(Tensor<1>, Terms)> {
+/// `L_SFT` of `members` (indices into `samples`; one batched pass, shorter prompts padded) on `actor`, weighted by
+/// their share of the batch of `total` samples, with each term's weighted value.
+fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<(Tensor<1>, Terms)> {
     let (tok, samples, total, layers) = (cx.tok, cx.samples, cx.total, cx.layers);
     let l = &cx.cfg.loss;
     let paired = l.raster_images;
@@ -375,22 +357,8 @@ fn group_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
 }
 
 fn worker_step(actor: &Actor, cx: &StepContext<'_>, chunk: &[usize]) -> Result<WorkerStep> {
-    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
-    for &i in chunk {
-        groups.entry(cx.group[i]).or_default().push(i);
-    }
-    let mut losses = Vec::with_capacity(groups.len());
-    let mut terms = Terms::default();
-    for members in groups.values() {
-        let (loss, t) = group_loss(actor, cx, members)?;
-        terms.ce_r += t.ce_r;
-        terms.ce_m += t.ce_m;
-        terms.l_mask += t.l_mask;
-        terms.l_attn += t.l_attn;
-        losses.push(loss);
-    }
-    let loss = Tensor::cat(losses, 0).sum();
-    Ok(WorkerStep { terms, grads: GradientsParams::from_grads(loss.backward(), actor) })
+    let (loss, terms) = chunk_loss(actor, cx, chunk)?;
+    Ok(WorkerStep { terms, grads: GradientsParams::from_grads(loss.sum().backward(), actor) })
 }
 
 /// The global L2 norm of `grads` over `actor`'s parameters.
@@ -471,7 +439,6 @@ pub struct Trainer<'c> {
     tok: TextTokenizer,
     train: Vec<Sample>,
     val: Vec<Sample>,
-    group: Vec<usize>,
     layers: Vec<usize>,
     workers: usize,
     device: Device,
@@ -514,7 +481,6 @@ impl<'c> Trainer<'c> {
         say(&format!("{} training and {} validation samples rendered", train.len(), val.len()));
         let device: Device = cpu_device().autodiff();
         let actor = Actor::new(config.clone(), special, cfg.seed, &device)?;
-        let group = layout_groups(&actor, &tok, &train)?;
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let workers = if cfg.workers == 0 { cores } else { cfg.workers }.clamp(1, cfg.batch);
         let n_layers = config.vlm.text.num_hidden_layers;
@@ -524,7 +490,6 @@ impl<'c> Trainer<'c> {
             tok,
             train,
             val,
-            group,
             layers,
             workers,
             device,
@@ -642,7 +607,6 @@ impl<'c> Trainer<'c> {
         let cx = StepContext {
             tok: &self.tok,
             samples: &self.train,
-            group: &self.group,
             total: picked.len(),
             cfg: self.cfg,
             layers: &self.layers,

@@ -15,8 +15,6 @@ use burn::tensor::{activation, Device, Tensor, TensorData};
 use drivestack_scene::{Camera, DrivingCommand};
 use drivestack_tokenizer::grammar::{Allowed, Grammar};
 use drivestack_tokenizer::segment::TOKENS_PER_TRAJECTORY;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use super::bev::{BevEncoder, PreviousBev};
 use super::config::{ActorConfig, BevMode};
@@ -25,6 +23,7 @@ use super::projector::{new_bev_merger, project};
 use super::prompt::{build_prompt, EgoEncoding, EgoState, PromptLayout, PromptSpec, SpecialIds, EGO_FEATURES};
 use crate::checkpoint::training_weights;
 use crate::error::{ModelError, Result};
+use crate::generate::{decode_rows, GenerateConfig, Generation, LogitsProcessor, Sampler, Sampling};
 use crate::layers::{gelu_erf, tensor_from, Dense};
 use crate::model::{prefill_context, Qwen3Vl};
 use crate::positions::{mrope_tables, rope_index, PositionIds};
@@ -180,6 +179,8 @@ pub struct Actor {
 pub struct Prepared {
     layout: PromptLayout,
     positions: PositionIds,
+    /// Per row, which keys are padding (`None` when no row is padded).
+    padding: Option<Vec<Vec<bool>>>,
     h: Tensor<3>,
     deepstack: DeepStackInput,
     camera_embeddings: Tensor<3>,
@@ -379,23 +380,29 @@ impl Actor {
     }
 
     /// Runs the encoders and builds the decoder inputs of several samples as one batch (`req.targets` is not
-    /// read: each item carries its own). Every item must have the same prompt layout up to the token ids (same
-    /// command-text length, all or none teacher-forced: see [`Actor::layout`]); an item with a rasterized front
-    /// image contributes two rows that share its BEV and ego state (the paired pass). The prepared layout is the
-    /// first item's.
+    /// read: each item carries its own). Prompts of different text lengths (commands, ego numbers) are padded
+    /// with masked tokens ([`PromptLayout::pad`]), so each row computes what its single pass computes; the items
+    /// must be all teacher-forced or all not. An item with a rasterized front image contributes two rows that
+    /// share its BEV and ego state (the paired pass). The prepared layout is the first item's, padded.
     pub fn prepare_batch(&self, tok: &TextTokenizer, items: &[BatchItem<'_>], req: &ActorRequest) -> Result<Prepared> {
         let device = self.device();
-        let Some(first) = items.first() else { return Err(ModelError::Input("an empty batch".into())) };
-        let layout = self.layout(tok, first.obs, first.targets).map_err(|e| in_item(0, e))?;
-        let mut ids = Vec::new();
-        // Which item each batch row belongs to.
-        let mut row_item = Vec::new();
+        if items.is_empty() {
+            return Err(ModelError::Input("an empty batch".into()));
+        }
+        let mut layouts = Vec::with_capacity(items.len());
         for (k, it) in items.iter().enumerate() {
-            let lay = if k == 0 {
-                layout.clone()
-            } else {
-                self.layout(tok, it.obs, it.targets).map_err(|e| in_item(k, e))?
-            };
+            layouts.push(self.layout(tok, it.obs, it.targets).map_err(|e| in_item(k, e))?);
+        }
+        // Prompts whose variable text (command, ego numbers) tokenizes to fewer ids are padded at `pad_at` with
+        // masked tokens, so every row's camera, BEV, ego and tail ranges coincide.
+        let lengths: Vec<usize> = layouts.iter().map(|l| l.ids.len()).collect();
+        let longest = lengths.iter().copied().max().unwrap_or(0);
+        for lay in &mut layouts {
+            let n = longest - lay.ids.len();
+            lay.pad(n, self.special.im_end);
+        }
+        let layout = layouts[0].clone();
+        for (k, lay) in layouts.iter().enumerate().skip(1) {
             let same = lay.types == layout.types
                 && lay.camera == layout.camera
                 && lay.bev == layout.bev
@@ -403,19 +410,28 @@ impl Actor {
                 && lay.tail == layout.tail;
             if !same {
                 return Err(ModelError::Input(format!(
-                    "batch item {k} has another prompt layout than item 0 ({} against {} tokens, or the same length \
-                     with the image or ego tokens elsewhere): the command text, the ego state written as text or \
-                     teacher forcing (targets or none) differ; batch only samples of equal layout",
-                    lay.ids.len(),
-                    layout.ids.len()
+                    "batch item {k} has another prompt layout than item 0 ({} against {} tokens) that padding cannot \
+                     align: one is teacher-forced (has targets) and the other not; batch only samples that are all \
+                     teacher-forced or all not",
+                    lengths[k], lengths[0]
                 )));
             }
+        }
+        let mut ids = Vec::new();
+        let mut masks = Vec::new();
+        // Which item each batch row belongs to.
+        let mut row_item = Vec::new();
+        for (k, (it, lay)) in items.iter().zip(&layouts).enumerate() {
             let rows = if it.obs.raster_front.is_some() { 2 } else { 1 };
             for _ in 0..rows {
                 ids.push(lay.ids.clone());
+                masks.push(lay.attention_mask());
                 row_item.push(k as i64);
             }
         }
+        let padded = layouts.iter().any(|l| !l.padding.is_empty());
+        let padding: Option<Vec<Vec<bool>>> =
+            padded.then(|| masks.iter().map(|m| m.iter().map(|&x| x == 0).collect()).collect());
         let b = ids.len();
         let l = layout.ids.len();
         let d = self.config.vlm.text.hidden_size;
@@ -467,8 +483,17 @@ impl Actor {
         }
         let types = vec![layout.types.clone(); b];
         let grids: Vec<[usize; 3]> = (0..b).flat_map(|_| layout.grids.iter().copied()).collect();
-        let positions = rope_index(&types, None, &grids, self.config.vlm.vision.spatial_merge_size)?;
-        Ok(Prepared { layout, positions, h, deepstack: DeepStackInput { placed }, camera_embeddings: cam, bev })
+        let mask = padded.then_some(masks);
+        let positions = rope_index(&types, mask.as_deref(), &grids, self.config.vlm.vision.spatial_merge_size)?;
+        Ok(Prepared {
+            layout,
+            positions,
+            padding,
+            h,
+            deepstack: DeepStackInput { placed },
+            camera_embeddings: cam,
+            bev,
+        })
     }
 
     /// Runs the decoder over prepared inputs; returns final-norm hidden states and the requested attention maps.
@@ -483,10 +508,10 @@ impl Actor {
         let [b, l, _] = p.h.dims();
         let hd = self.config.vlm.text.head_dim;
         let (cos, sin) = mrope_tables(&self.config.vlm.text, &p.positions.ids);
-        let ctx = prefill_context(cos, sin, [b, l, hd], None, &device);
+        let ctx = prefill_context(cos, sin, [b, l, hd], p.padding.as_deref(), &device);
         if let Some(c) = cache.as_deref_mut() {
             c.rope_deltas = p.positions.rope_deltas.clone();
-            c.key_padding = None;
+            c.key_padding = p.padding.clone();
         }
         let (hidden, maps) =
             self.vlm.text.forward_attn(p.h.clone(), &ctx, cache, Some(&p.deepstack), None, attention_layers);
@@ -557,13 +582,41 @@ pub struct ActorPrefix {
 pub enum ActionDecoding {
     /// The most likely allowed token.
     Greedy,
-    /// Sampling at `temperature` from a ChaCha8 stream seeded with `seed`.
+    /// Sampling at `temperature` from ChaCha8 streams seeded with `seed`, one stream per row (the row index is
+    /// the stream id, so candidates of one prompt differ and each is reproducible on its own).
     Sample {
         /// Softmax temperature (> 0).
         temperature: f32,
         /// Seed.
         seed: u64,
     },
+}
+
+impl ActionDecoding {
+    /// The generic generator's token choice for this decoding.
+    pub fn sampling(self) -> Sampling {
+        match self {
+            ActionDecoding::Greedy => Sampling::Greedy,
+            ActionDecoding::Sample { temperature, seed } => {
+                Sampling::Sample { temperature, top_k: 0, top_p: 1.0, seed }
+            }
+        }
+    }
+}
+
+/// The action-tail grammar as a logits processor: at each step the allowed ids are one contiguous range (scale
+/// tokens at even steps, code tokens at odd ones, [`Grammar::allowed_at`]), given as the step's window.
+struct TailGrammar(Grammar);
+
+impl LogitsProcessor for TailGrammar {
+    fn process(&mut self, _row: usize, _generated: &[u32], _logits: &mut [f32]) {}
+
+    fn window(&self, step: usize) -> Option<Range<u32>> {
+        match self.0.allowed_at(step) {
+            Some(Allowed::Scales(r) | Allowed::Codes(r)) => Some(r),
+            _ => None,
+        }
+    }
 }
 
 impl Actor {
@@ -583,68 +636,43 @@ impl Actor {
         ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone() }
     }
 
-    /// Decodes one 2S-token action tail per row from a prefix (the prefix's cache is forked, so further
-    /// candidates reuse it). Tokens are restricted to the tail grammar ([`Grammar::allowed_at`]: scale tokens at
-    /// even steps, code tokens at odd ones); the end token is not decoded. Returns the ids per row.
-    ///
-    /// The decoder runs 2S − 1 steps: the last token's logits would only predict the end token, so it is not fed.
-    pub fn decode_actions(&self, prefix: &ActorPrefix, decoding: ActionDecoding) -> Result<Vec<Vec<u32>>> {
-        let b = prefix.cache.batch();
-        let mut cache = prefix.cache.clone();
-        let mut logits = prefix.logits.clone();
-        let grammar = Grammar::new(self.config.vocab);
-        let mut rng = match decoding {
-            ActionDecoding::Sample { seed, .. } => Some(ChaCha8Rng::seed_from_u64(seed)),
-            ActionDecoding::Greedy => None,
-        };
-        let mut out = vec![Vec::with_capacity(TOKENS_PER_TRAJECTORY); b];
-        for step in 0..TOKENS_PER_TRAJECTORY {
-            // The allowed set of a tail step is one contiguous range; choosing within that slice of the logits is
-            // what masking everything else to −∞ would do, without touching the rest of the vocabulary.
-            let allowed = match grammar.allowed_at(step) {
-                Some(Allowed::Scales(r) | Allowed::Codes(r)) => r,
-                other => unreachable!("tail step {step} of {TOKENS_PER_TRAJECTORY} allows {other:?}"),
-            };
-            // Only the allowed slice is read back (64–256 of the ~150k ids at the paper preset).
-            let width = (allowed.end - allowed.start) as usize;
-            let host: Vec<f32> = logits
-                .clone()
-                .narrow(1, allowed.start as usize, width)
-                .into_data()
-                .try_to_vec::<f32>()
-                .map_err(|e| ModelError::Input(format!("{e:?}")))?;
-            let mut next = Vec::with_capacity(b);
-            for (row, picked) in out.iter_mut().enumerate() {
-                let span = &host[row * width..(row + 1) * width];
-                let k = match (&mut rng, decoding) {
-                    (Some(rng), ActionDecoding::Sample { temperature, .. }) => sample(span, temperature, rng),
-                    _ => crate::generate::argmax(span) as usize,
-                };
-                let id = allowed.start + k as u32;
-                picked.push(id);
-                next.push(id);
-            }
-            if step + 1 < TOKENS_PER_TRAJECTORY {
-                logits = self.vlm.decode(&next, &mut cache)?;
-            }
-        }
-        Ok(out)
+    /// Decodes one 2S-token action tail per row of `prefix` (the prefix is not consumed: its cache is forked,
+    /// so further candidates reuse it), through the generic decoding loop ([`decode_rows`]) with the tail grammar
+    /// as the logits window. Returns per row the ids and their log-probabilities under the decoding's
+    /// distribution (the grammar-masked softmax at the temperature); the end token is not decoded.
+    pub fn decode_actions(&self, prefix: &ActorPrefix, decoding: ActionDecoding) -> Result<Generation> {
+        self.decode_from(prefix.cache.clone(), prefix.logits.clone(), decoding)
     }
-}
 
-fn sample(logits: &[f32], temperature: f32, rng: &mut ChaCha8Rng) -> usize {
-    let t = temperature.max(1e-6);
-    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let w: Vec<f64> = logits.iter().map(|&x| (((x - m) / t) as f64).exp()).collect();
-    let total: f64 = w.iter().sum();
-    let mut u = rng.random::<f64>() * total;
-    for (i, &x) in w.iter().enumerate() {
-        if u < x {
-            return i;
+    /// `n` action tails of one prompt: row `row` of `prefix` forked `n` times (its keys and values shared, not
+    /// recomputed), sampled with per-candidate streams — the G candidates of GRPO and of the critic.
+    pub fn decode_candidates(
+        &self,
+        prefix: &ActorPrefix,
+        row: usize,
+        n: usize,
+        decoding: ActionDecoding,
+    ) -> Result<Generation> {
+        let b = prefix.cache.batch();
+        if row >= b {
+            return Err(ModelError::Input(format!("row {row} of a {b}-row prefix")));
         }
-        u -= x;
+        let [_, v] = prefix.logits.dims();
+        let first = prefix.logits.clone().narrow(0, row, 1).expand([n, v]);
+        self.decode_from(prefix.cache.fork(row, n), first, decoding)
     }
-    w.len() - 1
+
+    fn decode_from(&self, mut cache: KvCache, first: Tensor<2>, decoding: ActionDecoding) -> Result<Generation> {
+        let n = first.dims()[0];
+        let config = GenerateConfig {
+            max_new_tokens: TOKENS_PER_TRAJECTORY,
+            sampling: decoding.sampling(),
+            eos_token_ids: Vec::new(),
+        };
+        let mut samplers: Vec<Sampler> = (0..n).map(|r| Sampler::new(config.sampling, r as u64)).collect();
+        let mut grammar = TailGrammar(Grammar::new(self.config.vocab));
+        decode_rows(first, |next| self.vlm.decode(next, &mut cache), &mut samplers, &config, Some(&mut grammar))
+    }
 }
 
 /// Appends rows for ids `[V, new)` to the embedding (and columns to the head): `N(0, s²)` with `s` the embedding's

@@ -148,6 +148,11 @@ pub struct PromptLayout {
     /// Positions of the action tail (2S tokens, then the end token), when the tail is part of the sequence;
     /// otherwise the empty range at the end of the prompt.
     pub tail: Range<usize>,
+    /// Where padding goes when prompts of different lengths share a batch: right after the last text of variable
+    /// length (the ego text, or the command text with the ego embedding), so every range after it lines up.
+    pub pad_at: usize,
+    /// Masked padding tokens inserted at `pad_at` ([`PromptLayout::pad`]); empty when none.
+    pub padding: Range<usize>,
 }
 
 impl PromptLayout {
@@ -159,6 +164,30 @@ impl PromptLayout {
     /// Length of the prompt before the action tail.
     pub fn prefix_len(&self) -> usize {
         self.tail.start
+    }
+
+    /// Inserts `n` padding tokens (`id`, text type) at [`PromptLayout::pad_at`] and shifts every range behind
+    /// them: the prompt of a batch row whose variable text is `n` tokens shorter than the longest. The padding
+    /// is masked out of attention and skipped by the positions ([`PromptLayout::attention_mask`]), so the padded
+    /// row computes what the unpadded one does; any id works.
+    pub fn pad(&mut self, n: usize, id: u32) {
+        if n == 0 {
+            return;
+        }
+        let at = self.pad_at;
+        self.ids.splice(at..at, std::iter::repeat_n(id, n));
+        self.types.splice(at..at, std::iter::repeat_n(TEXT, n));
+        let shift = |r: &Range<usize>| if r.start >= at { r.start + n..r.end + n } else { r.clone() };
+        self.camera = shift(&self.camera);
+        self.bev = shift(&self.bev);
+        self.tail = shift(&self.tail);
+        self.ego = self.ego.map(|e| if e >= at { e + n } else { e });
+        self.padding = if self.padding.is_empty() { at..at + n } else { self.padding.start..self.padding.end + n };
+    }
+
+    /// The attention mask of the prompt: 1 for real tokens, 0 for padding.
+    pub fn attention_mask(&self) -> Vec<i64> {
+        (0..self.ids.len()).map(|i| i64::from(!self.padding.contains(&i))).collect()
     }
 }
 
@@ -205,6 +234,8 @@ pub fn build_prompt(
         bev: 0..0,
         ego: None,
         tail: 0..0,
+        pad_at: 0,
+        padding: 0..0,
     };
     let text = |out: &mut PromptLayout, s: &str| -> Result<()> {
         let t = tok.encode(s)?;
@@ -234,8 +265,12 @@ pub fn build_prompt(
     };
     special(&mut out, ids.im_start);
     text(&mut out, &format!("user\nCommand: {}. ", command_text(spec.command)))?;
+    out.pad_at = out.ids.len();
     match spec.ego_encoding {
-        EgoEncoding::Text => text(&mut out, &spec.ego.text())?,
+        EgoEncoding::Text => {
+            text(&mut out, &spec.ego.text())?;
+            out.pad_at = out.ids.len();
+        }
         EgoEncoding::Embedding => {
             text(&mut out, "Ego state: ")?;
             out.ego = Some(out.ids.len());

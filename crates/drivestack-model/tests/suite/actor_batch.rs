@@ -1,13 +1,15 @@
 //! The batched pass: row `i` of a batch equals the single-sample pass of item `i` (logits, hidden states, the BEV
 //! map, with and without teacher forcing, with a shared or a per-sample BEV encoding), gradients flow from every
-//! row, and items of different prompt layouts are refused with a message that says so.
+//! row; prompts of different text lengths are padded with masked tokens and still give each row its single pass
+//! (forward and decoding), and items that padding cannot align are refused with a message that says so.
 
 use drivestack_model::actor::bench::synthetic_observation;
 use drivestack_model::actor::bev::PreviousBev;
 use drivestack_model::actor::presets::preset;
-use drivestack_model::actor::{action_cross_entropy, Actor, ActorRequest, BatchItem, EgoEncoding};
+use drivestack_model::actor::{action_cross_entropy, ActionDecoding, Actor, ActorRequest, BatchItem, EgoEncoding};
 use drivestack_model::burn::tensor::Tensor;
 use drivestack_model::cpu_device;
+use drivestack_model::tokenizer::TextTokenizer;
 use drivestack_scene::{DrivingCommand, Pose2};
 use drivestack_tokenizer::segment::TOKENS_PER_TRAJECTORY;
 
@@ -24,6 +26,31 @@ fn targets(scales: u32, codes: u32, shift: u32, vocab: drivestack_tokenizer::Voc
     (0..TOKENS_PER_TRAJECTORY as u32)
         .map(|j| if j % 2 == 0 { vocab.scale_id((j + shift) % scales) } else { vocab.code_id((3 * j + shift) % codes) })
         .collect()
+}
+
+/// Each row of the padded batch of `items` equals its single pass: teacher-forced action logits, and (without
+/// targets) the greedy tail decoded from the batch's prefix with its log-probabilities.
+fn padded_rows_match_singles(actor: &Actor, tok: &TextTokenizer, items: &[BatchItem<'_>], what: &str) {
+    let req = ActorRequest { action_logits: true, ..Default::default() };
+    let batch = host(actor.forward_batch(tok, items, &req).expect("padded batch").action_logits.expect("logits"));
+    let per_row = batch.len() / items.len();
+    for (k, it) in items.iter().enumerate() {
+        let single_req = ActorRequest { targets: it.targets.map(<[u32]>::to_vec), ..req.clone() };
+        let one = host(actor.forward(tok, it.obs, &single_req).expect("single").action_logits.expect("logits"));
+        let d = max_abs_diff(&batch[k * per_row..(k + 1) * per_row], &one);
+        assert!(d < 1e-4, "{what}: padded row {k}'s logits differ from its single pass by {d}");
+    }
+    if items.iter().all(|it| it.targets.is_none()) {
+        let prepared = actor.prepare_batch(tok, items, &ActorRequest::default()).expect("prepare");
+        let decoded = actor.decode_actions(&actor.prefill_prepared(&prepared), ActionDecoding::Greedy).expect("decode");
+        for (k, it) in items.iter().enumerate() {
+            let one = actor.decode_actions(&actor.prefill(tok, it.obs).expect("prefill"), ActionDecoding::Greedy);
+            let one = one.expect("single decode");
+            assert_eq!(decoded.tokens[k], one.tokens[0], "{what}: padded row {k} decodes another tail");
+            let d = max_abs_diff(&decoded.logprobs[k], &one.logprobs[0]);
+            assert!(d < 1e-4, "{what}: padded row {k}'s log-probabilities differ by {d}");
+        }
+    }
 }
 
 #[test]
@@ -77,24 +104,35 @@ fn batch_rows_equal_single_passes() {
             let d = max_abs_diff(&host(logits.clone().narrow(0, 0, 1)), &host(logits.clone().narrow(0, 1, 1)));
             assert!(d > 1e-3, "rows 0 and 1 are equal");
         }
+        // Prompts of different lengths: another command text (both encodings), other ego numbers (text).
+        let mut d = synthetic_observation(&p.config, 4, false);
+        d.command = DrivingCommand::Unknown;
         if ego == EgoEncoding::Text {
-            // With ego text the three prompts differ in length only if the numbers do; they share speed 8 here,
-            // so the layouts agree — change one speed to make them differ.
-            let mut d = synthetic_observation(&p.config, 4, false);
             d.ego.speed = 12.25;
             d.ego.history[0] = [-13.5, 0.25, 0.125];
-            let items = [BatchItem { obs: &a, targets: None }, BatchItem { obs: &d, targets: None }];
-            let la = actor.layout(tok, &a, None).expect("layout").ids.len();
-            let ld = actor.layout(tok, &d, None).expect("layout").ids.len();
-            assert_ne!(la, ld, "the two ego texts tokenize to the same length");
-            let err = actor.forward_batch(tok, &items, &ActorRequest::default()).err().expect("refused");
-            assert!(err.to_string().contains("prompt layout"), "{err}");
+        }
+        let la = actor.layout(tok, &a, None).expect("layout").ids.len();
+        let ld = actor.layout(tok, &d, None).expect("layout").ids.len();
+        assert_ne!(la, ld, "{ego:?}: the two prompts tokenize to the same length");
+        for (order, teacher) in [(false, false), (true, false), (false, true)] {
+            let (first, second) = if order { (&d, &a) } else { (&a, &d) };
+            let items = [
+                BatchItem { obs: first, targets: teacher.then_some(tails[0].as_slice()) },
+                BatchItem { obs: second, targets: teacher.then_some(tails[1].as_slice()) },
+                BatchItem { obs: &c, targets: teacher.then_some(tails[2].as_slice()) },
+            ];
+            padded_rows_match_singles(
+                &actor,
+                tok,
+                &items,
+                &format!("{ego:?}, longer first {order}, teacher {teacher}"),
+            );
         }
     }
 }
 
 #[test]
-fn mixed_layouts_and_empty_batches_are_refused() {
+fn unalignable_layouts_and_empty_batches_are_refused() {
     let p = preset("tiny").expect("tiny");
     let tok = p.tokenizer.as_ref().expect("tokenizer");
     let actor = Actor::new(p.config.clone(), p.special, 5, &cpu_device()).expect("actor");
@@ -105,15 +143,9 @@ fn mixed_layouts_and_empty_batches_are_refused() {
     let items = [BatchItem { obs: &a, targets: Some(&t) }, BatchItem { obs: &a, targets: None }];
     let err = actor.forward_batch(tok, &items, &ActorRequest::default()).err().expect("refused");
     assert!(err.to_string().contains("batch item 1 has another prompt layout"), "{err}");
-    // Another command text length.
-    let mut b = synthetic_observation(&p.config, 2, false);
-    b.command = DrivingCommand::Unknown;
-    let la = actor.layout(tok, &a, None).expect("layout").ids.len();
-    let lb = actor.layout(tok, &b, None).expect("layout").ids.len();
-    assert_ne!(la, lb, "\"follow the route\" tokenizes to another length than \"go straight\"");
-    let items = [BatchItem { obs: &a, targets: None }, BatchItem { obs: &b, targets: None }];
-    let err = actor.forward_batch(tok, &items, &ActorRequest::default()).err().expect("refused");
-    assert!(err.to_string().contains(&format!("({lb} against {la} tokens")), "{err}");
+    let la = actor.layout(tok, &a, Some(&t)).expect("layout").ids.len();
+    let lb = actor.layout(tok, &a, None).expect("layout").ids.len();
+    assert!(err.to_string().contains(&format!("({lb} against {la} tokens)")), "{err}");
     // A bad item is named.
     let short = [v.scale_id(0)];
     let items = [BatchItem { obs: &a, targets: Some(&t) }, BatchItem { obs: &a, targets: Some(&short) }];

@@ -47,5 +47,7 @@ fn tiny_actor_overfits_one_scene_in_under_200_steps() {
     let inference = actor.valid();
     let prefix = inference.prefill(tok, &obs).expect("prefill");
     let decoded = inference.decode_actions(&prefix, ActionDecoding::Greedy).expect("decode");
-    assert_eq!(decoded, vec![target]);
+    assert_eq!(decoded.tokens, vec![target]);
+    // The overfit tail is near-certain: mean CE < 0.01 over the 2S + 1 targets bounds each token's log-probability.
+    assert!(decoded.logprobs[0].iter().all(|&lp| lp > -0.09), "{:?}", decoded.logprobs);
 }

@@ -106,7 +106,7 @@ fn a_hugging_face_checkpoint_loads_into_the_actor() {
     assert!(actor.bev.is_some() && actor.bev_deepstack.len() == 2);
     let obs = synthetic_observation(&actor.config, 2, false);
     let prefix = actor.prefill(&tok, &obs).expect("prefill");
-    let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy).expect("decode");
+    let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy).expect("decode").tokens;
     assert_eq!(ids[0].len(), TOKENS_PER_TRAJECTORY);
     let tail = actor.config.vocab.from_ids(&ids[0]).expect("a grammatical tail");
     assert!(tail.iter().all(|s| s.scale < 64 && s.code < 256));
