@@ -169,6 +169,31 @@ impl Default for DataConfig {
     }
 }
 
+/// Which parameters stage 1 trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Trainable {
+    /// Every parameter (the from-scratch presets: nothing is pretrained).
+    #[default]
+    All,
+    /// As the paper's stage 1 (§3.1, "Training Pipeline"): the vision tower's blocks and the BEV encoder frozen; the language-model
+    /// decoder, the token embedding and head, and the projections into the decoder (camera merger and its
+    /// DeepStack mergers, the BEV merger and BEV DeepStack projections, the ego embedding) trained.
+    Paper,
+}
+
+/// Where the actor's weights come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitConfig {
+    /// A Hugging Face Qwen3-VL checkpoint directory (`config.json`, safetensors, `tokenizer.json`): the vision
+    /// tower and the decoder start from it, with the action tokens appended to its vocabulary; the preset gives
+    /// the rest (BEV encoder, image sizes, cameras). Required by `paper`; `None`: from scratch.
+    pub vlm: Option<std::path::PathBuf>,
+    /// Which parameters are trained.
+    pub trainable: Trainable,
+}
+
 /// The whole stage-1 configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -203,6 +228,9 @@ pub struct SftConfig {
     /// Data.
     #[serde(default)]
     pub data: DataConfig,
+    /// Initial weights and the trained set.
+    #[serde(default)]
+    pub init: InitConfig,
 }
 
 impl SftConfig {
@@ -228,6 +256,7 @@ impl SftConfig {
             codebook: if paper { CodebookConfig { scales: 64, codes: 256 } } else { CodebookConfig::default() },
             checkpoint: CheckpointConfig::default(),
             data: DataConfig::default(),
+            init: InitConfig { vlm: None, trainable: if paper { Trainable::Paper } else { Trainable::All } },
         }
     }
 

@@ -17,6 +17,6 @@ pub mod sample;
 pub mod schedule;
 pub mod sft;
 
-pub use config::{BevSwitch, Budget, MseMode, SftConfig};
+pub use config::{BevSwitch, Budget, InitConfig, MseMode, SftConfig, Trainable};
 pub use error::{Result, TrainError};
 pub use sft::{train_sft, SftData, SftHooks, SftOutcome, StepMetrics};

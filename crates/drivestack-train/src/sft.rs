@@ -30,7 +30,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BevSwitch, Budget, MseMode, SftConfig};
+use crate::config::{BevSwitch, Budget, MseMode, SftConfig, Trainable};
 use crate::error::{Result, TrainError};
 use crate::losses::{attention_kl, camera_attention, masked_mse, rows};
 use crate::run::{read_json, write_json, RunDir, ACTOR_DIR, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR};
@@ -141,42 +141,104 @@ struct Resolved<'a> {
     config: &'a SftConfig,
 }
 
-/// A preset the trainer can build from scratch, with its own text tokenizer. A preset without one (`paper`,
-/// whose tokenizer and weights come from a Qwen3-VL checkpoint) is refused: `--init-vlm` is not wired yet.
-fn trainable_preset(name: &str) -> Result<(drivestack_model::actor::presets::ActorPreset, TextTokenizer)> {
-    let mut p = preset(name)?;
-    let tok = p.tokenizer.take().ok_or_else(|| {
-        TrainError::Input(format!(
-            "preset `{name}` starts from Qwen3-VL weights (--init-vlm), which the stage-1 trainer does not load \
-             yet; use `tiny` or `small`"
-        ))
-    })?;
-    Ok((p, tok))
+/// What a run's actor is built from: the preset's configuration, the text tokenizer (with the preset's action
+/// tokens, or a checkpoint's without any), the marker ids, and the action-vocabulary layout (base and end id) the
+/// codebook's tokens take.
+struct ActorBase {
+    config: ActorConfig,
+    tok: TextTokenizer,
+    special: SpecialIds,
+    vocab: drivestack_tokenizer::Vocabulary,
+}
+
+/// The preset of `cfg`, from scratch or (with `init.vlm`) with a Hugging Face checkpoint's tokenizer and
+/// configuration. A preset without a tokenizer of its own (`paper`) needs the checkpoint.
+fn actor_base(cfg: &SftConfig) -> Result<ActorBase> {
+    let mut p = preset(&cfg.preset)?;
+    match &cfg.init.vlm {
+        None => {
+            let tok = p.tokenizer.take().ok_or_else(|| {
+                TrainError::Input(format!(
+                    "preset `{}` starts from Qwen3-VL weights: pass --init-vlm DIR (a Hugging Face Qwen3-VL \
+                     checkpoint directory with config.json, safetensors and tokenizer.json), or use `tiny` or `small`",
+                    cfg.preset
+                ))
+            })?;
+            Ok(ActorBase { vocab: p.config.vocab, config: p.config, tok, special: p.special })
+        }
+        Some(dir) => {
+            let tok = drivestack_model::actor::checkpoint::load_tokenizer(dir)?.ok_or_else(|| {
+                TrainError::file(dir.join("tokenizer.json"), "missing: --init-vlm needs the checkpoint's tokenizer")
+            })?;
+            let special = SpecialIds::from_tokenizer(&tok)?;
+            let mut config = p.config;
+            config.vlm = drivestack_model::Qwen3VlConfig::from_file(&dir.join("config.json"))?;
+            // The action tokens follow the checkpoint's tokenizer; the end token is its `<|im_end|>`.
+            let vocab = drivestack_tokenizer::Vocabulary {
+                base: tok.vocab_size() as u32,
+                end_id: special.im_end,
+                ..config.vocab
+            };
+            Ok(ActorBase { config, tok, special, vocab })
+        }
+    }
 }
 
 /// The actor configuration of a run: the preset with its head sized to the codebook and the BEV switch.
-/// Returns the configuration, the preset's text tokenizer and its marker ids.
+/// Returns the configuration, the text tokenizer (reading and writing the codebook's action tokens) and the
+/// marker ids.
 pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(ActorConfig, TextTokenizer, SpecialIds)> {
-    let (p, tok) = trainable_preset(&cfg.preset)?;
-    let mut config = p.config.clone();
+    let base = actor_base(cfg)?;
+    let mut config = base.config;
     let v = tokenizer.vocabulary();
-    config.vocab.scales = v.scales;
-    config.vocab.codes = v.codes;
-    config.vlm.text.vocab_size = config.vocab.len() as usize;
+    config.vocab = drivestack_tokenizer::Vocabulary { scales: v.scales, codes: v.codes, ..base.vocab };
+    let tok = if cfg.init.vlm.is_some() {
+        drivestack_model::actor::prompt::add_action_tokens(&base.tok, &config.vocab)?
+    } else {
+        base.tok
+    };
+    config.vlm.text.vocab_size = config.vlm.text.vocab_size.max(config.vocab.len() as usize);
+    if cfg.init.vlm.is_none() {
+        config.vlm.text.vocab_size = config.vocab.len() as usize;
+    }
     config.mode = match cfg.bev {
         BevSwitch::None => BevMode::NoBev,
         BevSwitch::Tokens => BevMode::InputOnly,
         BevSwitch::Deepstack => BevMode::DeepStack,
     };
     config.validate().map_err(TrainError::Input)?;
-    Ok((config, tok, p.special))
+    Ok((config, tok, base.special))
+}
+
+/// The actor a run starts from: fresh from `cfg.seed`, or the checkpoint of `init.vlm` with fresh BEV parts;
+/// then frozen where `init.trainable` says.
+fn initial_actor(cfg: &SftConfig, config: &ActorConfig, tok: &TextTokenizer, special: SpecialIds) -> Result<Actor> {
+    let device: Device = cpu_device().autodiff();
+    let actor = match &cfg.init.vlm {
+        None => Actor::new(config.clone(), special, cfg.seed, &device)?,
+        Some(dir) => Actor::from_pretrained(dir, config.clone(), tok, cfg.seed, &device)?,
+    };
+    Ok(apply_trainable(actor, cfg.init.trainable))
+}
+
+/// Freezes what `trainable` leaves out (paper §3.1, "Training Pipeline", stage 1: the vision encoder and the BEV encoder; the
+/// decoder and the projections into it train).
+fn apply_trainable(mut actor: Actor, trainable: Trainable) -> Actor {
+    if trainable == Trainable::Paper {
+        let v = &mut actor.vlm.visual;
+        v.patch_embed = v.patch_embed.clone().no_grad();
+        v.pos_embed = v.pos_embed.clone().set_require_grad(false);
+        v.blocks = std::mem::take(&mut v.blocks).into_iter().map(Module::no_grad).collect();
+        actor.bev = actor.bev.take().map(Module::no_grad);
+    }
+    actor
 }
 
 /// The codebook a run trains against when it has none yet: `--codebook DIR`, else one fitted on the training
 /// experts. Its layout follows the preset's vocabulary (base and end id).
 fn new_codebook(cfg: &SftConfig, data: &SftData<'_>) -> Result<StoredCodebook> {
     let cb_err = |d: &Path, e: drivestack_tokenizer::CodebookError| TrainError::file(d, e.to_string());
-    let base = trainable_preset(&cfg.preset)?.0.config.vocab;
+    let base = actor_base(cfg)?.vocab;
     Ok(match &data.codebook {
         Some(src) => {
             let s = drivestack_tokenizer::load(src).map_err(|e| cb_err(src, e))?;
@@ -479,8 +541,8 @@ impl<'c> Trainer<'c> {
             )));
         }
         say(&format!("{} training and {} validation samples rendered", train.len(), val.len()));
-        let device: Device = cpu_device().autodiff();
-        let actor = Actor::new(config.clone(), special, cfg.seed, &device)?;
+        let actor = initial_actor(cfg, &config, &tok, special)?;
+        let device = actor.device();
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let workers = if cfg.workers == 0 { cores } else { cfg.workers }.clamp(1, cfg.batch);
         let n_layers = config.vlm.text.num_hidden_layers;
@@ -530,8 +592,9 @@ impl<'c> Trainer<'c> {
         let params = ck.join("params.bpk");
         let record = ModuleRecord::from_bytes(bytes_file(&params)?)
             .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
-        self.actor =
+        let loaded =
             self.actor.clone().try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
+        self.actor = apply_trainable(loaded, self.cfg.init.trainable);
         let opt = ck.join("optimizer.bpk");
         self.optim = optimizer(self.cfg)
             .from_bytes(bytes_file(&opt)?)
@@ -882,5 +945,66 @@ mod tests {
         // The BEV switch changes the actor, so every term moves.
         let no_bev = first("no_bev", &|c| c.bev = BevSwitch::None);
         assert_ne!(no_bev.ce_r, full.ce_r);
+    }
+
+    /// Every float parameter of `m`, flattened in visiting order.
+    fn values<M: Module>(m: &M) -> Vec<f32> {
+        struct All(Vec<f32>);
+        impl ModuleVisitor for All {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                self.0.extend(param.val().into_data().try_to_vec::<f32>().expect("f32"));
+            }
+        }
+        let mut v = All(Vec::new());
+        m.visit(&mut v);
+        v.0
+    }
+
+    #[test]
+    fn a_hugging_face_start_loads_its_weights_and_trains_only_the_paper_set() {
+        let (scenes, maps) = world();
+        let data = data(&scenes, &maps);
+        let tmp = tempfile::tempdir().expect("temp dir");
+        let hf = tmp.path().join("hf");
+        let qcfg = drivestack_model::Qwen3VlConfig::preset("tiny").expect("tiny");
+        drivestack_model::checkpoint::write_random_checkpoint(&qcfg, 3, &hf, drivestack_model::StoreDtype::F32)
+            .expect("writes a checkpoint");
+        let tok = drivestack_model::actor::prompt::train_tokenizer(160).expect("a tokenizer");
+        std::fs::write(hf.join("tokenizer.json"), tok.to_json().expect("json")).expect("writes the tokenizer");
+
+        // Without the checkpoint's tokenizer the start is refused, naming the file.
+        let mut cfg = tiny(2);
+        cfg.init.vlm = Some(tmp.path().to_path_buf());
+        let err = Trainer::in_memory(&cfg, &data).err().expect("no tokenizer.json");
+        assert!(err.to_string().contains("tokenizer.json"), "{err}");
+        // `paper` has no tokenizer of its own: it needs --init-vlm.
+        let err = actor_base(&SftConfig::for_preset("paper")).err().expect("paper without weights");
+        assert!(err.to_string().contains("--init-vlm"), "{err}");
+        assert_eq!(SftConfig::for_preset("paper").init.trainable, Trainable::Paper);
+
+        cfg.init.vlm = Some(hf.clone());
+        cfg.init.trainable = Trainable::Paper;
+        let mut t = Trainer::in_memory(&cfg, &data).expect("builds from the checkpoint");
+        // The decoder starts from the checkpoint: its embedding rows below the action tokens are the stored ones.
+        let w = drivestack_model::WeightMap::load_dir(&hf).expect("weights");
+        let stored = w.get("model.language_model.embed_tokens.weight", &[256, 64]).expect("embedding");
+        let base = t.actor.config.vocab.base as usize;
+        assert!(base <= 160 && t.actor.config.vocab.len() as usize <= 256);
+        let embed = values(&t.actor.vlm.text.embed_tokens);
+        assert_eq!(embed[..base * 64], stored.data[..base * 64]);
+        let frozen = |a: &Actor| (values(&a.vlm.visual.blocks), values(&a.vlm.visual.patch_embed), values(&a.bev));
+        let trained = |a: &Actor| {
+            (values(&a.vlm.text.layers), values(&a.vlm.visual.merger), values(&a.bev_merger), values(&a.bev_deepstack))
+        };
+        let (f0, t0) = (frozen(&t.actor), trained(&t.actor));
+        assert!(!f0.0.is_empty() && !f0.2.is_empty());
+        t.step(1e-3).expect("a step");
+        t.step(1e-3).expect("a second step");
+        assert_eq!(frozen(&t.actor), f0, "the vision blocks, patch embedding and BEV encoder stay frozen");
+        let t1 = trained(&t.actor);
+        assert_ne!(t1.0, t0.0, "the decoder trains");
+        assert_ne!(t1.1, t0.1, "the camera merger trains");
+        assert_ne!(t1.2, t0.2, "the BEV merger trains");
+        assert_ne!(t1.3, t0.3, "the BEV DeepStack projections train");
     }
 }

@@ -35,9 +35,15 @@ pub struct SftArgs {
     /// override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Actor preset: tiny, small (from scratch on the CPU) or paper.
+    /// Actor preset: tiny, small (from scratch on the CPU) or paper (needs --init-vlm).
     #[arg(long)]
     pub preset: Option<String>,
+    /// Start the vision tower and the decoder from this Hugging Face Qwen3-VL checkpoint directory (config.json,
+    /// safetensors, tokenizer.json); the action tokens are appended to its vocabulary and the preset gives the
+    /// BEV encoder, image sizes and cameras. Required by `paper`, which then trains as the paper's stage 1 does
+    /// (vision encoder and BEV encoder frozen; `init.trainable` in the config).
+    #[arg(long)]
+    pub init_vlm: Option<PathBuf>,
     /// The training split.
     #[arg(long)]
     pub split: Option<String>,
@@ -119,6 +125,9 @@ fn resolve(args: &SftArgs) -> Result<SftConfig> {
     };
     if let Some(p) = &args.preset {
         cfg.preset = p.clone();
+    }
+    if let Some(d) = &args.init_vlm {
+        cfg.init.vlm = Some(d.clone());
     }
     if let Some(s) = &args.split {
         cfg.data.split = s.clone();
