@@ -3,8 +3,9 @@
 //! (paper §3.3) — with its losses, schedule, resumable run directories, and the evaluation of a run's
 //! checkpoint on the benchmark.
 //!
-//! Partial: stages 2 and 3, the `paper` preset (Qwen3-VL weights), padded batches of different prompt layouts
-//! (samples are grouped by layout instead) and decoding through the generic generation stack are not here yet.
+//! Stage 1 starts from scratch (`tiny`, `small`) or from a Hugging Face Qwen3-VL checkpoint (`init.vlm`, which
+//! the `paper` preset requires; only a tiny checkpoint has been trained here, on the CPU). Partial: stages 2 and
+//! 3 are not here yet.
 
 pub mod bench;
 pub mod config;
