@@ -303,12 +303,15 @@ impl Qwen3VlConfig {
             vision_end_token_id: top.usize_or("vision_end_token_id", Some(151_653))? as u32,
             tie_word_embeddings: tie,
         };
-        config.validate().map_err(|m| cfg_err(path, m))?;
+        config.validate().map_err(|e| e.in_file(path))?;
         Ok(config)
     }
 
     /// Checks the relations between fields that the forward pass relies on.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
+        fn invalid(field: &str, message: impl Into<String>) -> ModelError {
+            ModelError::invalid_config(field, message)
+        }
         let t = &self.text;
         let v = &self.vision;
         let positive = [
@@ -331,47 +334,64 @@ impl Qwen3VlConfig {
         ];
         for (name, x) in positive {
             if x == 0 {
-                return Err(format!("{name}: must be positive"));
+                return Err(invalid(name, format!("{name}: must be positive")));
             }
         }
         if !t.num_attention_heads.is_multiple_of(t.num_key_value_heads) {
-            return Err(format!(
-                "text_config.num_attention_heads ({}) is not a multiple of num_key_value_heads ({})",
-                t.num_attention_heads, t.num_key_value_heads
+            return Err(invalid(
+                "text_config.num_attention_heads",
+                format!(
+                    "text_config.num_attention_heads ({}) is not a multiple of num_key_value_heads ({})",
+                    t.num_attention_heads, t.num_key_value_heads
+                ),
             ));
         }
         if !t.head_dim.is_multiple_of(2) {
-            return Err("text_config.head_dim: must be even".into());
+            return Err(invalid("text_config.head_dim", "text_config.head_dim: must be even"));
         }
         let sec: usize = t.mrope_section.iter().sum();
         if sec > t.head_dim / 2 {
-            return Err(format!(
-                "mrope_section {:?} sums to more than head_dim/2 = {}",
-                t.mrope_section,
-                t.head_dim / 2
+            return Err(invalid(
+                "text_config.mrope_section",
+                format!("mrope_section {:?} sums to more than head_dim/2 = {}", t.mrope_section, t.head_dim / 2),
             ));
         }
         if !t.mrope_interleaved {
-            return Err("mrope_interleaved = false (Qwen2-VL chunked MRoPE) is not supported".into());
+            return Err(invalid(
+                "text_config.mrope_interleaved",
+                "mrope_interleaved = false (Qwen2-VL chunked MRoPE) is not supported",
+            ));
         }
         if !v.hidden_size.is_multiple_of(v.num_heads) || !v.head_dim().is_multiple_of(4) {
-            return Err("vision_config: hidden_size / num_heads must be a multiple of 4".into());
+            return Err(invalid(
+                "vision_config.num_heads",
+                "vision_config: hidden_size / num_heads must be a multiple of 4",
+            ));
         }
         let s = v.pos_side();
         if s * s != v.num_position_embeddings {
-            return Err("vision_config.num_position_embeddings: must be a perfect square".into());
+            return Err(invalid(
+                "vision_config.num_position_embeddings",
+                "vision_config.num_position_embeddings: must be a perfect square",
+            ));
         }
         if v.out_hidden_size != t.hidden_size {
-            return Err(format!(
-                "vision_config.out_hidden_size ({}) differs from text_config.hidden_size ({})",
-                v.out_hidden_size, t.hidden_size
+            return Err(invalid(
+                "vision_config.out_hidden_size",
+                format!(
+                    "vision_config.out_hidden_size ({}) differs from text_config.hidden_size ({})",
+                    v.out_hidden_size, t.hidden_size
+                ),
             ));
         }
         if let Some(&bad) = v.deepstack_visual_indexes.iter().find(|&&i| i >= v.depth) {
-            return Err(format!("vision_config.deepstack_visual_indexes: {bad} >= depth {}", v.depth));
+            return Err(invalid(
+                "vision_config.deepstack_visual_indexes",
+                format!("vision_config.deepstack_visual_indexes: {bad} >= depth {}", v.depth),
+            ));
         }
         if v.deepstack_visual_indexes.len() > t.num_hidden_layers {
-            return Err("more DeepStack taps than text layers".into());
+            return Err(invalid("vision_config.deepstack_visual_indexes", "more DeepStack taps than text layers"));
         }
         Ok(())
     }
@@ -564,5 +584,19 @@ mod tests {
         v["text_config"]["num_key_value_heads"] = json!(3);
         let e = Qwen3VlConfig::from_json_str(&v.to_string(), Path::new("x/config.json")).unwrap_err();
         assert!(e.to_string().contains("not a multiple"), "{e}");
+        match &e {
+            ModelError::InvalidConfig { path, field, .. } => {
+                assert_eq!(
+                    (path.as_deref(), field.as_str()),
+                    (Some(Path::new("x/config.json")), "text_config.num_attention_heads")
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(e.to_string().starts_with("x/config.json: text_config.num_attention_heads ("), "{e}");
+        let mut c = c;
+        c.text.head_dim = 0;
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.to_string(), "text_config.head_dim: must be positive");
     }
 }

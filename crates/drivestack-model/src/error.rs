@@ -73,6 +73,18 @@ pub enum ModelError {
     /// An image could not be preprocessed.
     #[error("image: {0}")]
     Image(String),
+    /// A configuration whose settings do not fit together: `field` names the setting at fault (as in
+    /// `config.json`, or the actor configuration's field) and the message names it too and says what it must
+    /// be; `path` is the file the configuration was read from, when there is one.
+    #[error("{}{message}", prefix(path))]
+    InvalidConfig {
+        /// The file, when the configuration was read from one.
+        path: Option<PathBuf>,
+        /// The setting at fault.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 impl ModelError {
@@ -80,6 +92,26 @@ impl ModelError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         ModelError::Io { path: path.into(), source }
     }
+
+    /// A [`ModelError::InvalidConfig`] without a file (attach one with [`ModelError::in_file`]).
+    pub fn invalid_config(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ModelError::InvalidConfig { path: None, field: field.into(), message: message.into() }
+    }
+
+    /// The same error, attributed to the configuration file `path` (an invalid configuration without a file).
+    pub fn in_file(self, path: impl Into<PathBuf>) -> Self {
+        match self {
+            ModelError::InvalidConfig { path: None, field, message } => {
+                ModelError::InvalidConfig { path: Some(path.into()), field, message }
+            }
+            other => other,
+        }
+    }
+}
+
+/// `"{path}: "`, or nothing without a path.
+fn prefix(path: &Option<PathBuf>) -> String {
+    path.as_ref().map(|p| format!("{}: ", p.display())).unwrap_or_default()
 }
 
 /// Result alias of the crate.

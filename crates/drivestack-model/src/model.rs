@@ -55,7 +55,7 @@ pub struct ForwardOutput {
 impl Qwen3Vl {
     /// Builds the model from a config and weights under canonical names.
     pub fn from_weights(config: Qwen3VlConfig, w: &WeightMap, device: &Device) -> Result<Self> {
-        config.validate().map_err(ModelError::Input)?;
+        config.validate()?;
         let visual = VisionTower::load(w, &config.vision, device)?;
         let text = TextModel::load(w, &config.text, config.tie_word_embeddings, device)?;
         Ok(Qwen3Vl { visual, text, config })

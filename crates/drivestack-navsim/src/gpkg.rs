@@ -2,7 +2,7 @@
 //! LineString, Polygon with holes and their Multi* forms, 2-D or with Z / M dropped) and attribute tables, as
 //! nuPlan's maps store them. Coordinates stay as stored (WGS84 lon / lat); [`crate::map`] projects them.
 
-use crate::error::{NavsimError, Result};
+use crate::error::{BlobError, NavsimError, Result};
 use rusqlite::types::ValueRef;
 use rusqlite::{Connection, OpenFlags};
 use std::collections::BTreeMap;
@@ -161,11 +161,11 @@ impl GeoPackage {
                 if Some(c) == geom_col.as_ref() {
                     if let ValueRef::Blob(b) = v {
                         let f = fid.unwrap_or(-1);
-                        geometry = Some(decode_gpkg_blob(b).map_err(|message| NavsimError::Geometry {
+                        geometry = Some(decode_gpkg_blob(b).map_err(|error| NavsimError::GeometryBlob {
                             path: self.path.clone(),
                             layer: layer.to_string(),
                             fid: f,
-                            message,
+                            error,
                         })?);
                     }
                     continue;
@@ -203,9 +203,9 @@ impl GeoPackage {
 }
 
 /// Decodes a GeoPackage binary geometry (header + WKB).
-pub fn decode_gpkg_blob(b: &[u8]) -> std::result::Result<Geometry, String> {
+pub fn decode_gpkg_blob(b: &[u8]) -> std::result::Result<Geometry, BlobError> {
     if b.len() < 8 || &b[0..2] != b"GP" {
-        return Err("not a GeoPackage geometry blob (no 'GP' magic)".into());
+        return Err(BlobError::NotGeoPackage);
     }
     let flags = b[3];
     let envelope = match (flags >> 1) & 0x07 {
@@ -213,11 +213,11 @@ pub fn decode_gpkg_blob(b: &[u8]) -> std::result::Result<Geometry, String> {
         1 => 32,
         2 | 3 => 48,
         4 => 64,
-        e => return Err(format!("invalid envelope indicator {e}")),
+        indicator => return Err(BlobError::Envelope { indicator }),
     };
     let start = 8 + envelope;
     if b.len() < start {
-        return Err("truncated GeoPackage header".into());
+        return Err(BlobError::TruncatedHeader);
     }
     let mut r = Wkb { b: &b[start..], pos: 0 };
     let g = r.geometry()?;
@@ -230,32 +230,36 @@ struct Wkb<'a> {
 }
 
 impl Wkb<'_> {
-    fn take(&mut self, n: usize) -> std::result::Result<&[u8], String> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.b.len()).ok_or("truncated WKB")?;
+    fn take(&mut self, n: usize) -> std::result::Result<&[u8], BlobError> {
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.b.len())
+            .ok_or(BlobError::Truncated { at: self.pos, wanted: n })?;
         let s = &self.b[self.pos..end];
         self.pos = end;
         Ok(s)
     }
-    fn u32(&mut self, le: bool) -> std::result::Result<u32, String> {
+    fn u32(&mut self, le: bool) -> std::result::Result<u32, BlobError> {
         let a: [u8; 4] = self.take(4)?.try_into().expect("4 bytes");
         Ok(if le { u32::from_le_bytes(a) } else { u32::from_be_bytes(a) })
     }
-    fn f64(&mut self, le: bool) -> std::result::Result<f64, String> {
+    fn f64(&mut self, le: bool) -> std::result::Result<f64, BlobError> {
         let a: [u8; 8] = self.take(8)?.try_into().expect("8 bytes");
         Ok(if le { f64::from_le_bytes(a) } else { f64::from_be_bytes(a) })
     }
-    fn count(&mut self, le: bool, item_bytes: usize) -> std::result::Result<usize, String> {
+    fn count(&mut self, le: bool, item_bytes: usize) -> std::result::Result<usize, BlobError> {
         let n = self.u32(le)? as usize;
         if n.saturating_mul(item_bytes) > self.b.len() - self.pos {
-            return Err(format!("WKB count {n} exceeds the blob"));
+            return Err(BlobError::Count { count: n });
         }
         Ok(n)
     }
-    fn points(&mut self, le: bool, dims: usize) -> std::result::Result<Vec<[f64; 2]>, String> {
+    fn points(&mut self, le: bool, dims: usize) -> std::result::Result<Vec<[f64; 2]>, BlobError> {
         let n = self.count(le, 8 * dims)?;
         (0..n).map(|_| self.point(le, dims)).collect()
     }
-    fn point(&mut self, le: bool, dims: usize) -> std::result::Result<[f64; 2], String> {
+    fn point(&mut self, le: bool, dims: usize) -> std::result::Result<[f64; 2], BlobError> {
         let x = self.f64(le)?;
         let y = self.f64(le)?;
         for _ in 2..dims {
@@ -263,16 +267,16 @@ impl Wkb<'_> {
         }
         Ok([x, y])
     }
-    fn rings(&mut self, le: bool, dims: usize) -> std::result::Result<Vec<Vec<[f64; 2]>>, String> {
+    fn rings(&mut self, le: bool, dims: usize) -> std::result::Result<Vec<Vec<[f64; 2]>>, BlobError> {
         let n = self.count(le, 4)?;
         (0..n).map(|_| self.points(le, dims)).collect()
     }
     /// Byte order and (base type 1–7, coordinate dimensions) of the next geometry.
-    fn header(&mut self) -> std::result::Result<(bool, u32, usize), String> {
+    fn header(&mut self) -> std::result::Result<(bool, u32, usize), BlobError> {
         let le = match self.take(1)?[0] {
             0 => false,
             1 => true,
-            o => return Err(format!("invalid WKB byte order {o}")),
+            byte => return Err(BlobError::ByteOrder { byte }),
         };
         let t = self.u32(le)?;
         // EWKB flags (PostGIS) or ISO thousands.
@@ -283,11 +287,11 @@ impl Wkb<'_> {
             0 => 2 + ewkb_z as usize + ewkb_m as usize,
             1 | 2 => 3,
             3 => 4,
-            _ => return Err(format!("unknown WKB geometry type {t}")),
+            _ => return Err(BlobError::UnknownType { code: t }),
         };
         Ok((le, base, dims))
     }
-    fn geometry(&mut self) -> std::result::Result<Geometry, String> {
+    fn geometry(&mut self) -> std::result::Result<Geometry, BlobError> {
         let (le, base, dims) = self.header()?;
         Ok(match base {
             1 => Geometry::Point(self.point(le, dims)?),
@@ -297,7 +301,7 @@ impl Wkb<'_> {
                 let n = self.count(le, 5)?;
                 let parts: Vec<Geometry> = (0..n).map(|_| self.geometry()).collect::<std::result::Result<_, _>>()?;
                 let want = base - 3;
-                let mismatch = || format!("a Multi geometry (type {base}) holds another type");
+                let mismatch = || BlobError::MixedMulti { multi: base };
                 match want {
                     1 => Geometry::MultiPoint(
                         parts
@@ -319,8 +323,8 @@ impl Wkb<'_> {
                     ),
                 }
             }
-            7 => return Err("unsupported geometry type GeometryCollection".into()),
-            other => return Err(format!("unknown WKB geometry type {other}")),
+            7 => return Err(BlobError::GeometryCollection),
+            code => return Err(BlobError::UnknownType { code }),
         })
     }
 }
@@ -370,15 +374,19 @@ mod tests {
     fn rejects_unknown_types_and_truncation() {
         let mut wkb = vec![1u8];
         wkb.extend(17u32.to_le_bytes());
-        assert!(decode_gpkg_blob(&blob(&wkb)).unwrap_err().contains("unknown WKB geometry type 17"));
+        let e = decode_gpkg_blob(&blob(&wkb)).unwrap_err();
+        assert!(e.to_string().contains("unknown WKB geometry type 17"), "{e}");
         let mut gc = vec![1u8];
         gc.extend(7u32.to_le_bytes());
         gc.extend(0u32.to_le_bytes());
-        assert!(decode_gpkg_blob(&blob(&gc)).unwrap_err().contains("GeometryCollection"));
+        let e = decode_gpkg_blob(&blob(&gc)).unwrap_err();
+        assert_eq!(e, BlobError::GeometryCollection);
+        assert!(e.to_string().contains("GeometryCollection"), "{e}");
         let mut ls = vec![1u8];
         ls.extend(2u32.to_le_bytes());
         ls.extend(1000u32.to_le_bytes());
-        assert!(decode_gpkg_blob(&blob(&ls)).is_err());
-        assert!(decode_gpkg_blob(b"XX").is_err());
+        assert_eq!(decode_gpkg_blob(&blob(&ls)), Err(BlobError::Count { count: 1000 }));
+        assert_eq!(decode_gpkg_blob(b"XX"), Err(BlobError::NotGeoPackage));
+        assert_eq!(decode_gpkg_blob(&blob(&[1u8, 2, 0])), Err(BlobError::Truncated { at: 1, wanted: 4 }));
     }
 }

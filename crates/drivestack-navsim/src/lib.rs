@@ -23,7 +23,7 @@ pub mod scene;
 pub mod sensors;
 pub mod tmerc;
 
-pub use error::{NavsimError, Result};
+pub use error::{BlobError, NavsimError, Result};
 pub use log::{read_log, LogFrame};
 pub use map::{load_map, ProjectedMap};
 pub use scene::{load_scenes, NavsimScene, SceneFilter};

@@ -258,20 +258,22 @@ enum V {
 }
 
 impl V {
-    fn finish(&self) -> Result<Value, String> {
+    /// The plain value, for the opcode at byte `pos` that hands it out (the position errors name).
+    fn finish(&self, pos: usize) -> Result<Value, PickleError> {
+        let malformed = |message: String| PickleError::Malformed { pos, message };
         Ok(match self {
             V::Plain(v) => v.clone(),
-            V::List(l) => Value::List(l.borrow().iter().map(V::finish).collect::<Result<_, _>>()?),
-            V::Tuple(t) => Value::Tuple(t.iter().map(V::finish).collect::<Result<_, _>>()?),
+            V::List(l) => Value::List(l.borrow().iter().map(|v| v.finish(pos)).collect::<Result<_, _>>()?),
+            V::Tuple(t) => Value::Tuple(t.iter().map(|v| v.finish(pos)).collect::<Result<_, _>>()?),
             V::Dict(d) => Value::Dict(
-                d.borrow().iter().map(|(k, v)| Ok((k.finish()?, v.finish()?))).collect::<Result<_, String>>()?,
+                d.borrow().iter().map(|(k, v)| Ok((k.finish(pos)?, v.finish(pos)?))).collect::<Result<_, _>>()?,
             ),
             V::PendingArray(a) => {
-                Value::Array(a.borrow().clone().ok_or_else(|| "numpy array without its state".to_string())?)
+                Value::Array(a.borrow().clone().ok_or_else(|| malformed("numpy array without its state".into()))?)
             }
-            V::Global(g) => return Err(format!("bare global {g} in the data")),
-            V::DType(_) => return Err("bare numpy dtype in the data".to_string()),
-            V::Mark => return Err("unmatched MARK".to_string()),
+            V::Global(g) => return Err(malformed(format!("bare global {g} in the data"))),
+            V::DType(_) => return Err(malformed("bare numpy dtype in the data".into())),
+            V::Mark => return Err(malformed("unmatched MARK".into())),
         })
     }
     fn as_int(&self) -> Option<i64> {
@@ -371,7 +373,7 @@ pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
             }
             b'.' => {
                 let top = pop(&mut stack)?;
-                return top.finish().map_err(|m| malformed(pos, &m));
+                return top.finish(pos);
             }
             b'(' => stack.push(V::Mark),
             b'0' => {
@@ -500,8 +502,9 @@ pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
                         Some(V::Dict(d)) => {
                             let mut d = d.borrow_mut();
                             for (k, v) in pairs {
-                                let key = k.finish().map_err(|m| malformed(pos, &m))?;
-                                if let Some(slot) = d.iter_mut().find(|(ek, _)| ek.finish().ok().as_ref() == Some(&key))
+                                let key = k.finish(pos)?;
+                                if let Some(slot) =
+                                    d.iter_mut().find(|(ek, _)| ek.finish(pos).ok().as_ref() == Some(&key))
                                 {
                                     slot.1 = v;
                                 } else {

@@ -53,12 +53,13 @@ impl SceneFilter {
     pub fn read_yaml(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| NavsimError::io(path, e))?;
-        Self::parse_yaml(&text).map_err(|message| NavsimError::Filter { path: path.to_path_buf(), message })
+        Self::parse_yaml(&text).map_err(|e| e.in_file(path))
     }
 
     /// [`SceneFilter::read_yaml`] on text. The list keys follow YAML: a key with no value and no items,
-    /// `null` or `~` is null (no filter: `None`); `[]` is an empty list (selects nothing: `Some([])`).
-    pub fn parse_yaml(text: &str) -> std::result::Result<Self, String> {
+    /// `null` or `~` is null (no filter: `None`); `[]` is an empty list (selects nothing: `Some([])`). An error
+    /// is a [`NavsimError::Filter`] without a path, naming the line and the key where it can.
+    pub fn parse_yaml(text: &str) -> Result<Self> {
         let mut f = SceneFilter::navtest();
         // A list key whose value is on the following `- item` lines: (key, items).
         let mut block: Option<(String, Vec<String>)> = None;
@@ -81,16 +82,19 @@ impl SceneFilter {
             if let Some(item) = line.trim_start().strip_prefix("- ") {
                 match block.as_mut() {
                     Some((_, v)) => v.push(unquote(item)),
-                    None => return Err(format!("line {}: list item outside a list", no + 1)),
+                    None => return Err(filter_error(Some(no + 1), None, "list item outside a list")),
                 }
                 continue;
             }
             flush(&mut f, &mut block);
             let Some((k, v)) = line.split_once(':') else {
-                return Err(format!("line {}: expected `key: value`", no + 1));
+                return Err(filter_error(Some(no + 1), None, "expected `key: value`"));
             };
             let (k, v) = (k.trim(), v.trim());
-            let int = |v: &str| v.parse::<usize>().map_err(|_| format!("line {}: `{k}` needs an integer", no + 1));
+            let int = |v: &str| {
+                v.parse::<usize>()
+                    .map_err(|_| filter_error(Some(no + 1), Some(k), format!("expected an integer, found {v:?}")))
+            };
             let null = v.is_empty() || v == "null" || v == "~";
             match k {
                 "num_history_frames" => f.num_history_frames = int(v)?,
@@ -101,7 +105,7 @@ impl SceneFilter {
                 "log_names" | "tokens" if v.is_empty() => block = Some((k.to_string(), Vec::new())),
                 "log_names" | "tokens" if null => set(&mut f, k, None),
                 "log_names" | "tokens" => {
-                    let items = parse_flow_list(v).map_err(|m| format!("line {}: `{k}`: {m}", no + 1))?;
+                    let items = parse_flow_list(v, no + 1, k)?;
                     set(&mut f, k, Some(items));
                 }
                 _ => {}
@@ -109,19 +113,25 @@ impl SceneFilter {
         }
         flush(&mut f, &mut block);
         if f.num_history_frames == 0 || f.frame_interval == 0 {
-            return Err("num_history_frames and frame_interval must be positive".into());
+            return Err(filter_error(None, None, "num_history_frames and frame_interval must be positive"));
         }
         Ok(f)
     }
 }
 
+/// A [`NavsimError::Filter`] of text without a file.
+fn filter_error(line: Option<usize>, key: Option<&str>, message: impl Into<String>) -> NavsimError {
+    NavsimError::Filter { path: None, line, key: key.map(str::to_string), message: message.into() }
+}
+
 /// A one-line YAML flow list of scalars (`[a, 'b', "c"]`, `[]`): its items, unquoted. Nested collections,
-/// quoted commas and anything that is not a bracketed list are refused.
-fn parse_flow_list(v: &str) -> std::result::Result<Vec<String>, String> {
+/// quoted commas and anything that is not a bracketed list are refused (errors name `line` and `key`).
+fn parse_flow_list(v: &str, line: usize, key: &str) -> Result<Vec<String>> {
+    let err = |message: String| filter_error(Some(line), Some(key), message);
     let inner = v
         .strip_prefix('[')
         .and_then(|r| r.strip_suffix(']'))
-        .ok_or_else(|| format!("expected `null`, a `- item` list or a flow list `[a, b]`, found {v:?}"))?;
+        .ok_or_else(|| err(format!("expected `null`, a `- item` list or a flow list `[a, b]`, found {v:?}")))?;
     if inner.trim().is_empty() {
         return Ok(Vec::new());
     }
@@ -133,10 +143,10 @@ fn parse_flow_list(v: &str) -> std::result::Result<Vec<String>, String> {
                 && ((t.starts_with('\'') && t.ends_with('\'')) || (t.starts_with('"') && t.ends_with('"')));
             let body = if quoted { &t[1..t.len() - 1] } else { t };
             if body.is_empty() && !quoted {
-                return Err(format!("empty item in flow list {v:?}"));
+                return Err(err(format!("empty item in flow list {v:?}")));
             }
             if body.contains(['[', ']', '{', '}', '\'', '"']) {
-                return Err(format!("unsupported item {t:?} in flow list {v:?} (nested or partly quoted)"));
+                return Err(err(format!("unsupported item {t:?} in flow list {v:?} (nested or partly quoted)")));
             }
             Ok(body.to_string())
         })
@@ -444,6 +454,11 @@ mod tests {
     fn yaml_unsupported_list_values_are_errors_naming_the_key() {
         for v in ["[a, [b]]", "[a, 'b, c']", "[a,, b]", "log_a", "[a, b"] {
             let err = SceneFilter::parse_yaml(&format!("num_future_frames: 8\nlog_names: {v}\n")).unwrap_err();
+            assert!(
+                matches!(&err, NavsimError::Filter { path: None, line: Some(2), key: Some(k), .. } if k == "log_names"),
+                "{v}: {err:?}"
+            );
+            let err = err.to_string();
             assert!(err.contains("line 2") && err.contains("`log_names`"), "{v}: {err}");
         }
         let dir = tempfile::tempdir().unwrap();
@@ -451,5 +466,7 @@ mod tests {
         std::fs::write(&path, "tokens: [a, {b: c}]\n").unwrap();
         let err = SceneFilter::read_yaml(&path).unwrap_err().to_string();
         assert!(err.contains("split.yaml") && err.contains("`tokens`"), "{err}");
+        let err = SceneFilter::parse_yaml("frame_interval: often\n").unwrap_err().to_string();
+        assert_eq!(err, "scene filter: line 1: `frame_interval`: expected an integer, found \"often\"");
     }
 }

@@ -7,7 +7,7 @@ use drivestack_navsim::map::ProjectedMap;
 use drivestack_navsim::pickle::PickleError;
 use drivestack_navsim::scene::SceneFilter;
 use drivestack_navsim::sensors::{read_pcd, LazyImage};
-use drivestack_navsim::NavsimError;
+use drivestack_navsim::{BlobError, NavsimError};
 use std::path::{Path, PathBuf};
 
 fn fixtures() -> PathBuf {
@@ -86,13 +86,13 @@ fn gpkg_with_unknown_geometry_type() {
     }
     let e = ProjectedMap::read(&gpkg).unwrap_err();
     match &e {
-        NavsimError::Geometry { layer, fid, message, .. } => {
+        NavsimError::GeometryBlob { layer, fid, error, .. } => {
             assert_eq!((layer.as_str(), *fid), ("crosswalks", 72002));
-            assert!(message.contains("unknown WKB geometry type 17"), "{message}");
+            assert_eq!(*error, BlobError::UnknownType { code: 17 });
         }
         other => panic!("{other}"),
     }
-    assert!(e.to_string().contains("map.gpkg: layer `crosswalks` feature 72002"), "{e}");
+    assert!(e.to_string().contains("map.gpkg: layer `crosswalks` feature 72002: unknown WKB geometry type 17"), "{e}");
     // A file that is not a GeoPackage at all.
     let junk = tmp.path().join("junk.gpkg");
     std::fs::write(&junk, b"not sqlite").unwrap();

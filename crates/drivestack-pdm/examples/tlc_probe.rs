@@ -67,10 +67,11 @@ fn probe(scene: &Scene, map: &Map, planner: Planner) -> Probed {
     let cache = MetricCache::from_scene(scene, map).map_err(|e| e.to_string())?;
     let prepared = PreparedCache::new(&cache).map_err(|e| e.to_string())?;
     let plan = match planner {
-        Planner::PdmClosed => plan_scene(&BaselinePlanner::PdmClosed, scene, map)?,
-        Planner::Expert => plan_scene(&BaselinePlanner::Expert, scene, map)?,
-        Planner::YellowAsRed => plan_scene(&BaselinePlanner::PdmClosed, &yellow_as_red(scene), map)?,
-    };
+        Planner::PdmClosed => plan_scene(&BaselinePlanner::PdmClosed, scene, map),
+        Planner::Expert => plan_scene(&BaselinePlanner::Expert, scene, map),
+        Planner::YellowAsRed => plan_scene(&BaselinePlanner::PdmClosed, &yellow_as_red(scene), map),
+    }
+    .map_err(|e| e.to_string())?;
     let r = prepared.score_v2(&plan, V2Options::default()).map_err(|e| e.to_string())?;
     if r.raw.tlc > 0.0 {
         return Ok((r.epdms, None));
@@ -155,7 +156,7 @@ fn main() -> Result<(), String> {
         Some(other) => return Err(format!("unknown planner {other:?}; {usage}")),
     };
     let ds = Dataset::open(dir).map_err(|e| e.to_string())?;
-    let set = SceneSet::load(&ds, Some(split))?;
+    let set = SceneSet::load(&ds, Some(split)).map_err(|e| e.to_string())?;
     let results: Vec<(usize, Probed)> = set
         .scenes
         .par_iter()

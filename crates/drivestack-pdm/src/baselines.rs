@@ -6,6 +6,7 @@
 //! exception: it *is* the logged future, so it [requires the scene](ScenePlanner::requires_scene).
 
 use crate::closed::{ego_local_plan, plan, PdmClosedConfig};
+use crate::error::PdmError;
 use crate::evaluate::{PlanInput, ScenePlanner};
 use crate::scene_cache::pdm_closed_input;
 use drivestack_scene::dataset::Dataset;
@@ -52,8 +53,8 @@ impl ScenePlanner for BaselinePlanner {
         *self == BaselinePlanner::Expert
     }
 
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String> {
-        let current = input.observation.current().ok_or("the observation has no current frame")?;
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
+        let current = input.observation.current().ok_or(PdmError::NoCurrentFrame)?;
         match self {
             BaselinePlanner::Expert => {
                 let scene = input.full_scene()?;
@@ -63,8 +64,8 @@ impl ScenePlanner for BaselinePlanner {
                 Ok(constant_velocity_plan(current.ego.velocity.x.hypot(current.ego.velocity.y)))
             }
             BaselinePlanner::PdmClosed => {
-                let pdm_input = pdm_closed_input(current, input.map).map_err(|e| e.to_string())?;
-                let out = plan(&pdm_input, &PdmClosedConfig::default()).map_err(|e| e.to_string())?;
+                let pdm_input = pdm_closed_input(current, input.map)?;
+                let out = plan(&pdm_input, &PdmClosedConfig::default())?;
                 ego_local_plan(&out.trajectory, current.ego.pose)
             }
         }
@@ -228,9 +229,9 @@ impl EgoKnn {
     }
 
     /// The plan for an observation: the pose-wise mean of its neighbours' expert plans.
-    pub fn predict(&self, observation: &Observation) -> Result<Vec<[f64; 3]>, String> {
-        let f = Self::features(observation).ok_or("the observation has no current frame")?;
-        let command = observation.driving_command().ok_or("the observation has no current frame")?;
+    pub fn predict(&self, observation: &Observation) -> Result<Vec<[f64; 3]>, PdmError> {
+        let f = Self::features(observation).ok_or(PdmError::NoCurrentFrame)?;
+        let command = observation.driving_command().ok_or(PdmError::NoCurrentFrame)?;
         let near = self.neighbours(&f, command);
         let w = 1.0 / near.len() as f64;
         let mut plan = vec![[0.0f64; 3]; TRAJECTORY_POSES];
@@ -250,7 +251,7 @@ impl ScenePlanner for EgoKnn {
         Self::NAME.to_string()
     }
 
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String> {
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
         self.predict(input.observation)
     }
 }

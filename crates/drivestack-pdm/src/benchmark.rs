@@ -13,6 +13,7 @@
 //! ```
 
 use crate::baselines::{train_scenes, Baseline, EgoKnnError};
+use crate::error::PdmError;
 use crate::evaluate::{evaluate, summary_table, SceneSet, Summary};
 use crate::score::V2Options;
 use drivestack_scene::dataset::{atomic_write, Dataset, DatasetError};
@@ -37,8 +38,8 @@ pub enum BenchmarkError {
     #[error("{0}")]
     Dataset(#[from] DatasetError),
     /// A split's scenes or maps could not be loaded.
-    #[error("{}: {message}", dir.display())]
-    Load { dir: PathBuf, message: String },
+    #[error("{}: {error}", dir.display())]
+    Load { dir: PathBuf, error: PdmError },
     /// The split has no scene.
     #[error("split `{split}` of {} has no scenes", dir.display())]
     EmptySplit { dir: PathBuf, split: String },
@@ -69,8 +70,7 @@ impl BenchmarkInputs {
     /// be read.
     pub fn load(ds: &Dataset, split: &str) -> Result<BenchmarkInputs, BenchmarkError> {
         let dir = ds.dir().to_path_buf();
-        let set =
-            SceneSet::load(ds, Some(split)).map_err(|message| BenchmarkError::Load { dir: dir.clone(), message })?;
+        let set = SceneSet::load(ds, Some(split)).map_err(|error| BenchmarkError::Load { dir: dir.clone(), error })?;
         if set.scenes.is_empty() {
             return Err(BenchmarkError::EmptySplit { dir, split: split.to_string() });
         }

@@ -313,9 +313,9 @@ impl MetricCache {
             }
         }
         if let Some(h) = &self.human_trajectory {
-            check_trajectory(h).map_err(|(f, m)| bad(format!("human_trajectory{f}"), &m))?;
+            check_trajectory(h, &format!("{pre}human_trajectory"))?;
         }
-        check_trajectory(&self.trajectory).map_err(|(f, m)| bad(format!("trajectory{f}"), &m))?;
+        check_trajectory(&self.trajectory, &format!("{pre}trajectory"))?;
         Ok(())
     }
 
@@ -341,14 +341,14 @@ fn check_ring(r: &[[f64; 2]]) -> std::result::Result<(), &'static str> {
     Ok(())
 }
 
-/// Checks an 8 × [x, y, heading] trajectory; the error is (field suffix, message).
-pub(crate) fn check_trajectory(t: &[[f64; 3]]) -> std::result::Result<(), (String, String)> {
+/// Checks an 8 × [x, y, heading] trajectory; errors name it `field` (and the pose at fault).
+pub(crate) fn check_trajectory(t: &[[f64; 3]], field: &str) -> Result<()> {
     if t.len() != TRAJECTORY_POSES {
-        return Err((String::new(), format!("has {} poses, needs 8 (t = 0.5 … 4.0 s)", t.len())));
+        return Err(PdmError::invalid(field, format!("has {} poses, needs 8 (t = 0.5 … 4.0 s)", t.len())));
     }
     for (i, p) in t.iter().enumerate() {
         if !p.iter().all(|v| v.is_finite()) {
-            return Err((format!("[{i}]"), "non-finite value".into()));
+            return Err(PdmError::invalid(format!("{field}[{i}]"), "non-finite value"));
         }
     }
     Ok(())

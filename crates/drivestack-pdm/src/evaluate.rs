@@ -12,6 +12,7 @@
 
 pub use crate::baselines::BaselinePlanner;
 use crate::cache::MetricCache;
+use crate::error::PdmError;
 use crate::score::{simulate_for_cache, PreparedCache, V2Options, V2Result};
 use crate::state::State;
 use crate::two_stage::StageScores;
@@ -45,8 +46,8 @@ impl<'a> PlanInput<'a> {
     }
 
     /// The whole scene, or an error saying that only a planner that requires the scene gets it.
-    pub fn full_scene(&self) -> Result<&'a Scene, String> {
-        self.scene.ok_or_else(|| "this planner reads the whole scene, but requires_scene() is false".to_string())
+    pub fn full_scene(&self) -> Result<&'a Scene, PdmError> {
+        self.scene.ok_or(PdmError::SceneNotGiven)
     }
 }
 
@@ -63,13 +64,15 @@ pub trait ScenePlanner: Sync {
     fn requires_scene(&self) -> bool {
         false
     }
-    /// The plan for the scene of `input`.
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String>;
+    /// The plan for the scene of `input`. A planner whose failure is not a [`PdmError`] of its own passes it
+    /// through as a [`PdmError::Planner`] ([`PdmError::planner`]); any other error is attributed to the planner
+    /// by the evaluation ([`PdmError::for_planner`]).
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError>;
 }
 
 /// The plan of `planner` for `scene` on `map`: builds the scene's observation and hands the planner what it may
 /// see ([`PlanInput::for_planner`]).
-pub fn plan_scene(planner: &dyn ScenePlanner, scene: &Scene, map: &Map) -> Result<Vec<[f64; 3]>, String> {
+pub fn plan_scene(planner: &dyn ScenePlanner, scene: &Scene, map: &Map) -> Result<Vec<[f64; 3]>, PdmError> {
     let observation = scene.observation();
     planner.plan(&PlanInput::for_planner(planner, scene, &observation, map))
 }
@@ -109,15 +112,16 @@ pub struct SceneSet {
 
 impl SceneSet {
     /// Loads every scene of `split` (all scenes when `None`) and the maps they use.
-    pub fn load(ds: &Dataset, split: Option<&str>) -> Result<SceneSet, String> {
-        let tokens: Vec<String> =
-            ds.scene_tokens(split).map_err(|e| e.to_string())?.into_iter().map(String::from).collect();
+    pub fn load(ds: &Dataset, split: Option<&str>) -> Result<SceneSet, PdmError> {
+        let tokens: Vec<String> = ds.scene_tokens(split)?.into_iter().map(String::from).collect();
         let mut maps: BTreeMap<String, Map> = BTreeMap::new();
         let mut scenes = Vec::with_capacity(tokens.len());
         for t in &tokens {
-            let s = ds.scene(t).map_err(|e| e.to_string())?;
+            let s = ds.scene(t)?;
             if !maps.contains_key(&s.map_name) {
-                let layers = ds.load_map(&s.map_name).map_err(|e| format!("map {:?}: {e}", s.map_name))?;
+                let layers = ds
+                    .load_map(&s.map_name)
+                    .map_err(|e| PdmError::Map { map: s.map_name.clone(), error: Box::new(e) })?;
                 maps.insert(s.map_name.clone(), Map::new(layers));
             }
             scenes.push(s);
@@ -136,12 +140,12 @@ pub fn evaluate(
     progress: &(dyn Fn() + Sync),
 ) -> Vec<PlannerScores> {
     let scenes = &set.scenes;
-    let caches: Vec<Result<MetricCache, String>> = scenes
+    let caches: Vec<Result<MetricCache, PdmError>> = scenes
         .par_iter()
         .map(|s| {
             let r = match set.maps.get(&s.map_name) {
-                None => Err(format!("unknown map {:?}", s.map_name)),
-                Some(m) => MetricCache::from_scene(s, m).map_err(|e| format!("metric cache: {e}")),
+                None => Err(PdmError::UnknownMap { map: s.map_name.clone() }),
+                Some(m) => MetricCache::from_scene(s, m).map_err(|e| PdmError::MetricCache { error: Box::new(e) }),
             };
             progress();
             r
@@ -159,7 +163,7 @@ pub fn evaluate(
         })
         .collect();
     // Every planner's plans, simulated: EC of scene i reads the simulated plan of scene `prev_of[i]`.
-    let states: Vec<Vec<PlanStates>> = planners
+    let states: Vec<Vec<PlanStates<'_>>> = planners
         .iter()
         .map(|planner| {
             scenes
@@ -167,15 +171,18 @@ pub fn evaluate(
                 .zip(&caches)
                 .zip(&observations)
                 .map(|((s, c), obs)| {
-                    let c = c.as_ref().map_err(|e| (e.clone(), None))?;
+                    let c = c.as_ref().map_err(|e| (SceneError::Cache(e), None))?;
                     // A scene whose cache was built has its map.
-                    let map =
-                        set.maps.get(&s.map_name).ok_or_else(|| (format!("unknown map {:?}", s.map_name), None))?;
+                    let map = set
+                        .maps
+                        .get(&s.map_name)
+                        .ok_or_else(|| (SceneError::Own(PdmError::UnknownMap { map: s.map_name.clone() }), None))?;
                     let input = PlanInput::for_planner(*planner, s, obs, map);
-                    let plan = planner.plan(&input).map_err(|e| (format!("planner {}: {e}", planner.name()), None))?;
+                    let plan =
+                        planner.plan(&input).map_err(|e| (SceneError::Own(e.for_planner(planner.name())), None))?;
                     match simulate_for_cache(c, &plan) {
                         Ok(st) => Ok((plan, st)),
-                        Err(e) => Err((e.to_string(), Some(plan))),
+                        Err(e) => Err((SceneError::Own(e), Some(plan))),
                     }
                 })
                 .collect()
@@ -187,8 +194,8 @@ pub fn evaluate(
         .map(|i| {
             let prepared = caches[i]
                 .as_ref()
-                .map_err(Clone::clone)
-                .and_then(|c| PreparedCache::new(c).map(|p| (c, p)).map_err(|e| e.to_string()));
+                .map_err(SceneError::Cache)
+                .and_then(|c| PreparedCache::new(c).map(|p| (c, p)).map_err(SceneError::Own));
             states
                 .iter()
                 .map(|per_scene| {
@@ -210,15 +217,33 @@ pub fn evaluate(
 }
 
 /// A planner's plan for one scene and its 41 simulated states, or the error (with the plan when it was made).
-type PlanStates = Result<(Vec<[f64; 3]>, Vec<State>), (String, Option<Vec<[f64; 3]>>)>;
+type PlanStates<'c> = Result<(Vec<[f64; 3]>, Vec<State>), (SceneError<'c>, Option<Vec<[f64; 3]>>)>;
+
+/// Why a scene is not scored: the error of its metric cache (one for every planner) or one of its own.
+#[derive(Debug)]
+enum SceneError<'c> {
+    /// The scene's metric cache could not be built.
+    Cache(&'c PdmError),
+    /// Planning, simulating or preparing the scene failed.
+    Own(PdmError),
+}
+
+impl std::fmt::Display for SceneError<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SceneError::Cache(e) => e.fmt(f),
+            SceneError::Own(e) => e.fmt(f),
+        }
+    }
+}
 
 /// Scene `i`'s row for one planner: EPDMS (and PDMS v1 where the horizon allows), with the previous frame's
 /// simulated plan for EC when that frame was planned too. A previous frame that failed only drops EC.
 fn score_row(
     token: &str,
-    prepared: &Result<(&MetricCache, PreparedCache), String>,
-    states: &[PlanStates],
-    caches: &[Result<MetricCache, String>],
+    prepared: &Result<(&MetricCache, PreparedCache), SceneError<'_>>,
+    states: &[PlanStates<'_>],
+    caches: &[Result<MetricCache, PdmError>],
     i: usize,
     prev: Option<usize>,
     opts: V2Options,
@@ -232,11 +257,11 @@ fn score_row(
     };
     let (plan, st) = match &states[i] {
         Ok((plan, st)) => (plan, st),
-        Err((e, plan)) => return failed(e.clone(), plan.clone().unwrap_or_default()),
+        Err((e, plan)) => return failed(e.to_string(), plan.clone().unwrap_or_default()),
     };
     let (cache, prepared) = match prepared {
         Ok((c, p)) => (c, p),
-        Err(e) => return failed(e.clone(), plan.clone()),
+        Err(e) => return failed(e.to_string(), plan.clone()),
     };
     let prev = prev.and_then(|j| {
         let gap = cache.t0_us - caches[j].as_ref().ok()?.t0_us;

@@ -160,7 +160,7 @@ pub struct PreparedCache {
 /// Simulates an ego-local 8-pose trajectory (validated; errors name it `field`) from `initial` at `t0_us` → 41
 /// states.
 fn simulate_trajectory(field: &str, t0_us: i64, initial: &State, trajectory: &[[f64; 3]]) -> Result<Vec<State>> {
-    check_trajectory(trajectory).map_err(|(f, m)| PdmError::invalid(format!("{field}{f}"), m))?;
+    check_trajectory(trajectory, field)?;
     let r = trajectory_reference(t0_us, initial, trajectory);
     simulate(initial, &r).ok_or_else(|| sim_error(field))
 }

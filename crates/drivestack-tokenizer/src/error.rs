@@ -48,6 +48,30 @@ pub enum CodebookError {
     Mismatch { path: PathBuf, metadata: PathBuf, message: String },
     #[error("invalid codebook: {0}")]
     Invalid(String),
+    /// The codebook's vocabulary layout is not valid.
+    #[error("invalid codebook: {0}")]
+    Vocabulary(VocabularyError),
+}
+
+/// An action-vocabulary layout that does not work ([`crate::Vocabulary::validate`]).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum VocabularyError {
+    #[error("vocabulary needs scales and codes (has {scales} and {codes})")]
+    NoActionTokens { scales: u32, codes: u32 },
+    #[error("end id {end_id} is not inside the base vocabulary of {base} ids")]
+    EndOutsideBase { end_id: u32, base: u32 },
+    #[error("vocabulary size overflows u32")]
+    Overflow { base: u32, scales: u32, codes: u32 },
+}
+
+/// A name that is not one of a fit setting's choices (`FromStr` of [`crate::ShapeDesign`] and
+/// [`crate::ScaleBinning`]).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ParseChoiceError {
+    #[error("unknown shape design {found:?} (kmeans, kdisk)")]
+    ShapeDesign { found: String },
+    #[error("unknown scale binning {found:?} (log, linear, quantile)")]
+    ScaleBinning { found: String },
 }
 
 /// A codebook fit that cannot run.

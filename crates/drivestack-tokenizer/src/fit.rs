@@ -16,7 +16,7 @@
 //! initialization, the MSE-optimal levels for the training path lengths).
 
 use crate::codebook::{Codebook, DEFAULT_BEAM_WIDTH, DEFAULT_HEADING_WEIGHT, MIN_SHAPE_SEPARATION};
-use crate::error::FitError;
+use crate::error::{FitError, ParseChoiceError};
 use crate::segment::{split, Shape};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::{Pose2, Trajectory};
@@ -43,24 +43,24 @@ pub enum ScaleBinning {
 }
 
 impl std::str::FromStr for ShapeDesign {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ParseChoiceError;
+    fn from_str(s: &str) -> Result<Self, ParseChoiceError> {
         match s {
             "kmeans" | "k-means" => Ok(ShapeDesign::KMeans),
             "kdisk" | "k-disk" => Ok(ShapeDesign::KDisk),
-            _ => Err(format!("unknown shape design {s:?} (kmeans, kdisk)")),
+            _ => Err(ParseChoiceError::ShapeDesign { found: s.to_string() }),
         }
     }
 }
 
 impl std::str::FromStr for ScaleBinning {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ParseChoiceError;
+    fn from_str(s: &str) -> Result<Self, ParseChoiceError> {
         match s {
             "log" => Ok(ScaleBinning::Log),
             "linear" => Ok(ScaleBinning::Linear),
             "quantile" => Ok(ScaleBinning::Quantile),
-            _ => Err(format!("unknown scale binning {s:?} (log, linear, quantile)")),
+            _ => Err(ParseChoiceError::ScaleBinning { found: s.to_string() }),
         }
     }
 }
@@ -505,6 +505,17 @@ mod tests {
 
     fn small(design: ShapeDesign, binning: ScaleBinning) -> FitConfig {
         FitConfig { design, binning, scales: 32, codes: 64, iterations: 10, ..FitConfig::default() }
+    }
+
+    #[test]
+    fn design_and_binning_names_parse() {
+        assert_eq!("k-disk".parse::<ShapeDesign>(), Ok(ShapeDesign::KDisk));
+        assert_eq!("log".parse::<ScaleBinning>(), Ok(ScaleBinning::Log));
+        let e = "kmedoids".parse::<ShapeDesign>().unwrap_err();
+        assert_eq!(e.to_string(), "unknown shape design \"kmedoids\" (kmeans, kdisk)");
+        let e = "sqrt".parse::<ScaleBinning>().unwrap_err();
+        assert_eq!(e, ParseChoiceError::ScaleBinning { found: "sqrt".into() });
+        assert_eq!(e.to_string(), "unknown scale binning \"sqrt\" (log, linear, quantile)");
     }
 
     #[test]

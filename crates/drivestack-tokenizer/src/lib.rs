@@ -28,7 +28,9 @@ pub mod storage;
 pub mod vocab;
 
 pub use codebook::Codebook;
-pub use error::{CodebookError, DecodeError, FitError, GrammarError, TrajectoryError};
+pub use error::{
+    CodebookError, DecodeError, FitError, GrammarError, ParseChoiceError, TrajectoryError, VocabularyError,
+};
 pub use fit::{fit, FitConfig, FitReport, ScaleBinning, ShapeDesign};
 pub use grammar::{Allowed, Grammar, GrammarState};
 pub use reward::{format_reward, FormatReward, FormatRewardWeights, ALPHA_FMT};
@@ -51,7 +53,7 @@ impl ActionTokenizer {
     pub fn new(codebook: Codebook, base: u32, end_id: u32) -> Result<ActionTokenizer, CodebookError> {
         let vocab =
             Vocabulary { base, end_id, scales: codebook.num_scales() as u32, codes: codebook.num_codes() as u32 };
-        vocab.validate().map_err(CodebookError::Invalid)?;
+        vocab.validate().map_err(CodebookError::Vocabulary)?;
         Ok(ActionTokenizer { codebook, vocab })
     }
 

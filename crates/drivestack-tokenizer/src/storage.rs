@@ -102,7 +102,7 @@ fn tensor_bytes(cb: &Codebook) -> Result<Vec<u8>, CodebookError> {
 pub fn save(dir: impl AsRef<Path>, stored: &StoredCodebook) -> Result<(), CodebookError> {
     let dir = dir.as_ref();
     let cb = &stored.codebook;
-    stored.vocabulary.validate().map_err(CodebookError::Invalid)?;
+    stored.vocabulary.validate().map_err(CodebookError::Vocabulary)?;
     if stored.vocabulary.scales as usize != cb.num_scales() || stored.vocabulary.codes as usize != cb.num_codes() {
         return Err(CodebookError::Invalid(format!(
             "vocabulary has {} scales and {} codes, the codebook {} and {}",

@@ -6,7 +6,7 @@
 //! [`Vocabulary::added_tokens`] in order gives exactly these ids. The end token (`<|im_end|>` for Qwen) is a
 //! base-vocabulary id that closes the action tail.
 
-use crate::error::DecodeError;
+use crate::error::{DecodeError, VocabularyError};
 use crate::segment::{SEGMENTS, TOKENS_PER_TRAJECTORY};
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
@@ -60,15 +60,16 @@ impl Vocabulary {
     }
 
     /// Checks the layout: at least one scale and one code, the end id inside the base vocabulary, no overflow.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.scales == 0 || self.codes == 0 {
-            return Err(format!("vocabulary needs scales and codes (has {} and {})", self.scales, self.codes));
+    pub fn validate(&self) -> Result<(), VocabularyError> {
+        let Vocabulary { base, end_id, scales, codes } = *self;
+        if scales == 0 || codes == 0 {
+            return Err(VocabularyError::NoActionTokens { scales, codes });
         }
-        if self.end_id >= self.base {
-            return Err(format!("end id {} is not inside the base vocabulary of {} ids", self.end_id, self.base));
+        if end_id >= base {
+            return Err(VocabularyError::EndOutsideBase { end_id, base });
         }
-        if self.base.checked_add(self.scales).and_then(|v| v.checked_add(self.codes)).is_none() {
-            return Err("vocabulary size overflows u32".into());
+        if base.checked_add(scales).and_then(|v| v.checked_add(codes)).is_none() {
+            return Err(VocabularyError::Overflow { base, scales, codes });
         }
         Ok(())
     }
@@ -256,8 +257,13 @@ mod tests {
     #[test]
     fn layout_validation() {
         assert!(vocab().validate().is_ok());
-        assert!(Vocabulary { end_id: 100, ..vocab() }.validate().is_err());
-        assert!(Vocabulary { codes: 0, ..vocab() }.validate().is_err());
+        let outside = Vocabulary { end_id: 100, ..vocab() }.validate().unwrap_err();
+        assert_eq!(outside, VocabularyError::EndOutsideBase { end_id: 100, base: 100 });
+        assert_eq!(outside.to_string(), "end id 100 is not inside the base vocabulary of 100 ids");
+        let empty = Vocabulary { codes: 0, ..vocab() }.validate().unwrap_err();
+        assert_eq!(empty.to_string(), "vocabulary needs scales and codes (has 4 and 0)");
+        let huge = Vocabulary { base: u32::MAX - 1, end_id: 0, scales: 1, codes: 1 }.validate().unwrap_err();
+        assert!(matches!(huge, VocabularyError::Overflow { .. }), "{huge}");
         assert!(Vocabulary::qwen3_vl(64, 512).validate().is_ok());
     }
 }

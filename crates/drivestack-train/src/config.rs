@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::TrainError;
 use crate::schedule::Schedule;
 
 /// The camera-token MSE of Table VI: off, unmasked (row e) or masked (row f, the paper's `L_mask`).
@@ -231,50 +232,87 @@ impl SftConfig {
         }
     }
 
-    /// Checks the settings; the message names the setting and what was expected.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the settings; the error names the setting and what was expected.
+    pub fn validate(&self) -> Result<(), TrainError> {
         self.schedule.validate()?;
         if self.batch == 0 {
-            return Err("batch is 0, expected at least 1 sample per step".into());
+            return Err(TrainError::setting("batch", 0, "at least 1 sample per step"));
         }
         match self.budget {
-            Budget::Steps(0) => return Err("budget.steps is 0, expected at least 1".into()),
+            Budget::Steps(0) => return Err(TrainError::setting("budget.steps", 0, "at least 1")),
             Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
-                return Err(format!("budget.minutes is {m}, expected a finite value > 0"))
+                return Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
             }
             Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
-                return Err(format!("budget.epochs is {e}, expected a finite value > 0"))
+                return Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
             }
             _ => {}
         }
         let l = &self.loss;
         if !l.raster_images && (l.mse != MseMode::Off || l.attn_distill) {
-            return Err("loss.mse and loss.attn_distill align the real pass with the teacher pass: they need \
-                        loss.raster_images = true"
-                .into());
+            return Err(TrainError::Settings {
+                settings: vec!["loss.mse", "loss.attn_distill", "loss.raster_images"],
+                message: "loss.mse and loss.attn_distill align the real pass with the teacher pass: they need \
+                          loss.raster_images = true"
+                    .into(),
+            });
         }
         if !(l.tau > 0.0 && l.gamma >= 0.0 && l.t_attn > 0.0) {
-            return Err(format!(
-                "loss.tau {} and loss.t_attn {} must be > 0, loss.gamma {} >= 0",
-                l.tau, l.t_attn, l.gamma
-            ));
+            return Err(TrainError::Settings {
+                settings: vec!["loss.tau", "loss.t_attn", "loss.gamma"],
+                message: format!(
+                    "loss.tau {} and loss.t_attn {} must be > 0, loss.gamma {} >= 0",
+                    l.tau, l.t_attn, l.gamma
+                ),
+            });
         }
-        for (name, v) in
-            [("lambda_meta", l.lambda_meta), ("lambda_mask", l.lambda_mask), ("lambda_attn", l.lambda_attn)]
-        {
+        for (name, v) in [
+            ("loss.lambda_meta", l.lambda_meta),
+            ("loss.lambda_mask", l.lambda_mask),
+            ("loss.lambda_attn", l.lambda_attn),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("loss.{name} is {v}, expected a finite value >= 0"));
+                return Err(TrainError::setting(name, v, "a finite value >= 0"));
             }
         }
         if self.checkpoint.every_steps == 0 {
-            return Err("checkpoint.every_steps is 0, expected at least 1".into());
+            return Err(TrainError::setting("checkpoint.every_steps", 0, "at least 1"));
         }
         if self.data.stride == 0 {
-            return Err("data.stride is 0, expected at least 1".into());
+            return Err(TrainError::setting("data.stride", 0, "at least 1"));
         }
         if !(self.optim.epsilon > 0.0 && self.optim.clip >= 0.0 && self.optim.weight_decay >= 0.0) {
-            return Err("optim.epsilon must be > 0, optim.clip and optim.weight_decay >= 0".into());
+            return Err(TrainError::Settings {
+                settings: vec!["optim.epsilon", "optim.clip", "optim.weight_decay"],
+                message: "optim.epsilon must be > 0, optim.clip and optim.weight_decay >= 0".into(),
+            });
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn invalid_settings_are_errors_naming_the_setting() {
+        let ok = SftConfig::for_preset("tiny");
+        assert!(ok.validate().is_ok());
+        let e = SftConfig { batch: 0, ..ok.clone() }.validate().unwrap_err();
+        assert!(matches!(e, TrainError::Setting { setting: "batch", .. }), "{e:?}");
+        assert_eq!(e.to_string(), "batch is 0, expected at least 1 sample per step");
+        let e = SftConfig { budget: Budget::Minutes(f64::NAN), ..ok.clone() }.validate().unwrap_err();
+        assert_eq!(e.to_string(), "budget.minutes is NaN, expected a finite value > 0");
+        let mut bad = ok.clone();
+        bad.loss.lambda_mask = -1.0;
+        assert_eq!(bad.validate().unwrap_err().to_string(), "loss.lambda_mask is -1, expected a finite value >= 0");
+        let mut bad = ok.clone();
+        bad.optim.epsilon = 0.0;
+        let e = bad.validate().unwrap_err();
+        assert!(matches!(&e, TrainError::Settings { settings, .. } if settings.contains(&"optim.epsilon")), "{e:?}");
+        let mut bad = ok;
+        bad.schedule.lr = 0.0;
+        assert_eq!(bad.validate().unwrap_err().to_string(), "schedule.lr is 0, expected a finite value > 0");
     }
 }

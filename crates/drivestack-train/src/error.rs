@@ -32,6 +32,25 @@ pub enum TrainError {
         /// Why.
         message: String,
     },
+    /// A setting is out of range: `setting` names it as in the TOML config (`schedule.lr`), `found` is its
+    /// value and `expected` what it must be.
+    #[error("{setting} is {found}, expected {expected}")]
+    Setting {
+        /// The setting.
+        setting: &'static str,
+        /// Its value.
+        found: String,
+        /// What it must be.
+        expected: &'static str,
+    },
+    /// Settings that do not fit together: `settings` names them, the message says what is expected.
+    #[error("{message}")]
+    Settings {
+        /// The settings, as in the TOML config.
+        settings: Vec<&'static str>,
+        /// What is wrong and what is expected.
+        message: String,
+    },
     /// The model room failed.
     #[error(transparent)]
     Model(#[from] drivestack_model::ModelError),
@@ -44,6 +63,10 @@ impl TrainError {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         TrainError::Io { path: path.into(), source }
+    }
+    /// A [`TrainError::Setting`]: `setting` is `found`, `expected` is what it must be.
+    pub fn setting(setting: &'static str, found: impl ToString, expected: &'static str) -> Self {
+        TrainError::Setting { setting, found: found.to_string(), expected }
     }
     /// A malformed file.
     pub fn file(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {

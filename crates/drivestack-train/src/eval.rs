@@ -6,6 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use drivestack_model::actor::checkpoint::load_tokenizer;
 use drivestack_model::actor::{ActionDecoding, Actor};
@@ -13,6 +14,7 @@ use drivestack_model::cpu_device;
 use drivestack_pdm::baselines::Baseline;
 use drivestack_pdm::evaluate::{evaluate, summary_table, PlanInput, PlannerScores, ScenePlanner, SceneSet, Summary};
 use drivestack_pdm::score::V2Options;
+use drivestack_pdm::PdmError;
 use drivestack_raster::CameraRenderer;
 use drivestack_scene::dataset::atomic_write;
 use drivestack_scene::Scene;
@@ -70,16 +72,20 @@ fn run_codebook(checkpoint: &Path) -> Result<ActionTokenizer> {
 /// Plans computed beforehand (the actor is not `Sync`), by scene token.
 struct Precomputed {
     name: String,
-    plans: BTreeMap<String, std::result::Result<Vec<[f64; 3]>, String>>,
+    plans: BTreeMap<String, std::result::Result<Vec<[f64; 3]>, Arc<TrainError>>>,
 }
 
 impl ScenePlanner for Precomputed {
     fn name(&self) -> String {
         self.name.clone()
     }
-    fn plan(&self, input: &PlanInput<'_>) -> std::result::Result<Vec<[f64; 3]>, String> {
+    fn plan(&self, input: &PlanInput<'_>) -> std::result::Result<Vec<[f64; 3]>, PdmError> {
         let token = &input.observation.token;
-        self.plans.get(token).cloned().unwrap_or_else(|| Err(format!("no plan for scene {token}")))
+        match self.plans.get(token) {
+            Some(Ok(plan)) => Ok(plan.clone()),
+            Some(Err(e)) => Err(PdmError::planner(&self.name, Arc::clone(e))),
+            None => Err(PdmError::planner(&self.name, TrainError::Input(format!("no plan for scene {token}")))),
+        }
     }
 }
 
@@ -162,7 +168,7 @@ pub fn evaluate_checkpoint(
         let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.into_iter().next().unwrap_or_default();
         let plan = trajectory_of(&codebook, &ids)
             .map(|t| t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>())
-            .map_err(|e| e.to_string());
+            .map_err(Arc::new);
         plans.insert(scene.token.clone(), plan);
         progress();
     }

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::TrainError;
+
 /// Warm-up then cosine decay, as a function of the spent fraction of the run's budget (steps, epochs or
 /// wall-clock minutes), so that a time-budgeted run follows the same curve as a step-budgeted one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -37,15 +39,15 @@ impl Schedule {
     }
 
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), TrainError> {
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(format!("schedule.lr is {}, expected a finite value > 0", self.lr));
+            return Err(TrainError::setting("schedule.lr", self.lr, "a finite value > 0"));
         }
         if !(0.0..1.0).contains(&self.warmup_ratio) {
-            return Err(format!("schedule.warmup_ratio is {}, expected a value in [0, 1)", self.warmup_ratio));
+            return Err(TrainError::setting("schedule.warmup_ratio", self.warmup_ratio, "a value in [0, 1)"));
         }
         if !(0.0..=1.0).contains(&self.final_ratio) {
-            return Err(format!("schedule.final_ratio is {}, expected a value in [0, 1]", self.final_ratio));
+            return Err(TrainError::setting("schedule.final_ratio", self.final_ratio, "a value in [0, 1]"));
         }
         Ok(())
     }
@@ -65,6 +67,8 @@ mod tests {
         assert!((s.at(1.0) - 0.1).abs() < 1e-12);
         assert!((s.at(7.0) - 0.1).abs() < 1e-12);
         assert!(s.at(0.0) > 0.0);
-        assert!(Schedule { lr: 1.0, warmup_ratio: 1.0, final_ratio: 0.0 }.validate().is_err());
+        let e = Schedule { lr: 1.0, warmup_ratio: 1.0, final_ratio: 0.0 }.validate().unwrap_err();
+        assert!(matches!(e, TrainError::Setting { setting: "schedule.warmup_ratio", .. }), "{e:?}");
+        assert_eq!(e.to_string(), "schedule.warmup_ratio is 1, expected a value in [0, 1)");
     }
 }

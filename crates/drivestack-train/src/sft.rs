@@ -168,7 +168,7 @@ pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(Act
         BevSwitch::Tokens => BevMode::InputOnly,
         BevSwitch::Deepstack => BevMode::DeepStack,
     };
-    config.validate().map_err(TrainError::Input)?;
+    config.validate()?;
     Ok((config, tok, p.special))
 }
 
@@ -484,7 +484,7 @@ pub struct Trainer<'c> {
 impl<'c> Trainer<'c> {
     /// Renders the samples and builds a fresh actor and optimiser for `cfg` against `tokenizer`.
     fn new(cfg: &'c SftConfig, data: &SftData<'_>, tokenizer: &ActionTokenizer, say: &dyn Fn(&str)) -> Result<Self> {
-        cfg.validate().map_err(TrainError::Input)?;
+        cfg.validate()?;
         let (config, tok, special) = actor_config(cfg, tokenizer)?;
         say(&format!(
             "codebook {} × {}; actor preset `{}` ({:?})",
@@ -688,7 +688,7 @@ impl<'c> Trainer<'c> {
 
 /// Trains stage 1 into `out` (creating or resuming the run there).
 pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHooks<'_>) -> Result<SftOutcome> {
-    cfg.validate().map_err(TrainError::Input)?;
+    cfg.validate()?;
     let say = |m: &str| {
         tracing::info!("{m}");
         if let Some(f) = hooks.on_status {

@@ -3,7 +3,7 @@
 //! that fails on one scene costs that scene only, and the summary and CSV agree with the rows.
 
 use drivestack_pdm::evaluate::{evaluate, plan_scene, BaselinePlanner, PlanInput, ScenePlanner, SceneSet};
-use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
+use drivestack_pdm::{MetricCache, PdmError, PreparedCache, V2Options};
 use drivestack_scene::Map;
 use drivestack_world::{generate::generate_map, generate_log, WorldConfig};
 use std::collections::BTreeMap;
@@ -32,11 +32,11 @@ impl ScenePlanner for FailsOn {
     fn requires_scene(&self) -> bool {
         true
     }
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String> {
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
         let expert = BaselinePlanner::Expert.plan(input)?;
         match (input.observation.token == self.token, self.nan) {
             (false, _) => Ok(expert),
-            (true, false) => Err("no plan here".into()),
+            (true, false) => Err(PdmError::planner(self.name(), "no plan here")),
             (true, true) => {
                 let mut t = expert;
                 t[3][1] = f64::NAN;
@@ -53,11 +53,23 @@ impl ScenePlanner for Peeks {
     fn name(&self) -> String {
         "peeks".into()
     }
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String> {
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
         match input.scene {
-            Some(_) => Err("handed the scene".into()),
+            Some(_) => Err(PdmError::planner(self.name(), "handed the scene")),
             None => BaselinePlanner::ConstantVelocity.plan(input),
         }
+    }
+}
+
+/// A planner that reads the logged future without requiring the scene: its error is the scorer's own.
+struct Cheats;
+
+impl ScenePlanner for Cheats {
+    fn name(&self) -> String {
+        "cheats".into()
+    }
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
+        Ok(input.full_scene()?.future_trajectory().poses.iter().map(|p| [p.x, p.y, p.heading]).collect())
     }
 }
 
@@ -118,7 +130,8 @@ fn evaluation_rows_summary_and_csv_agree() {
     assert_eq!(expert.summary().scored_ec, n - 1);
 
     // The failing planner loses exactly its one scene; its other rows equal the expert's.
-    assert!(fail.rows[2].error.as_deref().is_some_and(|e| e.contains("no plan here")), "{:?}", fail.rows[2].error);
+    let e = fail.rows[2].error.as_deref().unwrap_or_default();
+    assert_eq!(e, "planner fails-on-one: no plan here");
     assert!(fail.rows[2].v2.is_none());
     let fs = fail.summary();
     assert_eq!((fs.scenes, fs.scored), (n, n - 1));
@@ -189,4 +202,8 @@ fn pdm_closed_from_the_observation_is_the_cache_reference() {
     let set = set(4);
     let rows = &evaluate(&set, &[&Peeks], V2Options::default(), &|| ())[0].rows;
     assert!(rows.iter().all(|r| r.error.is_none()), "{:?}", rows.iter().find_map(|r| r.error.clone()));
+    // A planner that is not handed the scene cannot read it: every row says so, naming the planner.
+    let rows = &evaluate(&set, &[&Cheats], V2Options::default(), &|| ())[0].rows;
+    let want = "planner cheats: this planner reads the whole scene, but requires_scene() is false";
+    assert!(rows.iter().all(|r| r.v2.is_none() && r.error.as_deref() == Some(want)), "{:?}", rows[0].error);
 }

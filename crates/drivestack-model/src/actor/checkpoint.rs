@@ -297,7 +297,7 @@ impl Actor {
             front_size: file.front_size,
             bev_cameras: file.bev_cameras,
         };
-        config.validate().map_err(|m| config_err(&json_path, format!("invalid actor configuration: {m}")))?;
+        config.validate().map_err(|e| e.in_file(&json_path))?;
         let tensors_path = dir.join(ACTOR_TENSORS);
         let stored = read_safetensors(&tensors_path)?;
         // The fresh parts only give the module structure; every one of their parameters is overwritten below.

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::bev::BevConfig;
 use super::prompt::EgoEncoding;
 use crate::config::Qwen3VlConfig;
+use crate::error::{ModelError, Result};
 
 /// Where BEV information enters the decoder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,27 +76,35 @@ impl ActorConfig {
     }
 
     /// Checks that the parts fit together.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
         self.vlm.validate()?;
         self.bev.validate()?;
-        self.vocab.validate()?;
+        self.vocab.validate().map_err(|e| ModelError::invalid_config("vocab", e.to_string()))?;
         if self.vocab.len() as usize > self.vlm.text.vocab_size {
-            return Err(format!(
-                "decoder vocab_size {} is smaller than the action vocabulary's length {}",
-                self.vlm.text.vocab_size,
-                self.vocab.len()
+            return Err(ModelError::invalid_config(
+                "text_config.vocab_size",
+                format!(
+                    "decoder vocab_size {} is smaller than the action vocabulary's length {}",
+                    self.vlm.text.vocab_size,
+                    self.vocab.len()
+                ),
             ));
         }
         let unit = (self.vlm.vision.patch_size * self.vlm.vision.spatial_merge_size) as u32;
         if !self.front_size.0.is_multiple_of(unit) || !self.front_size.1.is_multiple_of(unit) || self.front_size.0 == 0
         {
-            return Err(format!("front size {:?} is not a multiple of {unit}", self.front_size));
+            let message = format!("front size {:?} is not a multiple of {unit}", self.front_size);
+            return Err(ModelError::invalid_config("front_size", message));
         }
         if self.bev_cameras.len() != self.bev.cameras {
-            return Err(format!("{} BEV cameras named, the encoder has {}", self.bev_cameras.len(), self.bev.cameras));
+            let message = format!("{} BEV cameras named, the encoder has {}", self.bev_cameras.len(), self.bev.cameras);
+            return Err(ModelError::invalid_config("bev_cameras", message));
         }
         if self.vlm.text.num_hidden_layers < self.deepstack_layers().len() {
-            return Err("more DeepStack taps than decoder layers".into());
+            return Err(ModelError::invalid_config(
+                "vision_config.deepstack_visual_indexes",
+                "more DeepStack taps than decoder layers",
+            ));
         }
         Ok(())
     }

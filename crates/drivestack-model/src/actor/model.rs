@@ -229,7 +229,7 @@ impl Actor {
     /// the embedding rescaled to 0.02), the first SFT recipe's held-out ADE / FDE after 330 steps was
     /// 1.66 / 3.03 m; with this one 1.31 / 2.37 m.
     pub fn new(config: ActorConfig, special: SpecialIds, seed: u64, device: &Device) -> Result<Self> {
-        config.validate().map_err(ModelError::Input)?;
+        config.validate()?;
         let w = training_weights(&config.vlm, seed);
         let vlm = Qwen3Vl::from_weights(config.vlm.clone(), &w, device)?;
         Self::with_vlm(vlm, config, special, seed.wrapping_add(1))
@@ -238,7 +238,7 @@ impl Actor {
     /// The actor around an existing (e.g. pretrained) Qwen3-VL; the BEV parts and the ego embedding are fresh
     /// from `seed`.
     pub fn with_vlm(vlm: Qwen3Vl, config: ActorConfig, special: SpecialIds, seed: u64) -> Result<Self> {
-        config.validate().map_err(ModelError::Input)?;
+        config.validate()?;
         if vlm.config != config.vlm {
             return Err(ModelError::Input("the Qwen3-VL's configuration differs from the actor's".into()));
         }

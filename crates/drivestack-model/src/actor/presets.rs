@@ -66,7 +66,7 @@ fn from_scratch(
     let tokenizer = add_action_tokens(&tokenizer, &vocab)?;
     let config =
         ActorConfig { vlm, bev, vocab, mode: BevMode::DeepStack, ego: EgoEncoding::Text, front_size, bev_cameras };
-    config.validate().map_err(ModelError::Input)?;
+    config.validate()?;
     Ok(ActorPreset { config, tokenizer: Some(tokenizer), special })
 }
 
@@ -181,7 +181,7 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
                 front_size: (832, 448),
                 bev_cameras: CameraName::ALL.to_vec(),
             };
-            config.validate().map_err(ModelError::Input)?;
+            config.validate()?;
             Ok(ActorPreset { config, tokenizer: None, special: qwen_special_ids() })
         }
         _ => Err(unknown()),

@@ -125,12 +125,11 @@ pub fn reference_at(reference: &[[f64; 4]], t: f64) -> Option<[f64; 4]> {
 
 /// A PDM-Closed trajectory as an 8-pose plan: its states at 0.5 … 4.0 s relative to the ego's rear-axle pose
 /// `ego` (global frame). An error names a sample time the trajectory lacks.
-pub fn ego_local_plan(reference: &[[f64; 4]], ego: Pose2) -> std::result::Result<Vec<[f64; 3]>, String> {
+pub fn ego_local_plan(reference: &[[f64; 4]], ego: Pose2) -> Result<Vec<[f64; 3]>> {
     (1..=8)
         .map(|k| {
             let t = 0.5 * k as f64;
-            let r = reference_at(reference, t)
-                .ok_or_else(|| format!("the PDM-Closed trajectory has no state at t = {t} s"))?;
+            let r = reference_at(reference, t).ok_or(PdmError::MissingReferenceState { t })?;
             let p = ego.relative(Pose2::new(r[1], r[2], r[3]));
             Ok([p.x, p.y, p.heading])
         })

@@ -5,7 +5,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, PlanInput, ScenePlanner, SceneSet};
-use drivestack_pdm::V2Options;
+use drivestack_pdm::{PdmError, V2Options};
 use drivestack_scene::dataset::Dataset;
 use drivestack_scene::Trajectory;
 use drivestack_tokenizer::data::expert_trajectories;
@@ -260,8 +260,11 @@ impl ScenePlanner for Reconstructed<'_> {
         true
     }
 
-    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, String> {
-        let rec = self.0.reconstruct(&input.full_scene()?.future_trajectory()).map_err(|e| e.to_string())?;
+    fn plan(&self, input: &PlanInput<'_>) -> Result<Vec<[f64; 3]>, PdmError> {
+        let rec = self
+            .0
+            .reconstruct(&input.full_scene()?.future_trajectory())
+            .map_err(|e| PdmError::planner(self.name(), e))?;
         Ok(rec.poses.iter().map(|p| [p.x, p.y, p.heading]).collect())
     }
 }

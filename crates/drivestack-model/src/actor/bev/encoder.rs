@@ -82,21 +82,31 @@ impl BevConfig {
     }
 
     /// Checks the divisibilities the layers rely on.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
+        let invalid = |field: &str, message: String| ModelError::invalid_config(format!("bev.{field}"), message);
         let c = self.dim();
         if self.heads == 0 || !c.is_multiple_of(self.heads) {
-            return Err(format!("BEV width {c} is not divisible by {} heads", self.heads));
+            return Err(invalid("heads", format!("BEV width {c} is not divisible by {} heads", self.heads)));
         }
         if self.anchors == 0 || !self.sca_points.is_multiple_of(self.anchors) {
-            return Err(format!("{} SCA points do not split over {} anchors", self.sca_points, self.anchors));
+            let message = format!("{} SCA points do not split over {} anchors", self.sca_points, self.anchors);
+            return Err(invalid("sca_points", message));
         }
         if !c.is_multiple_of(2) || !self.bev_h.is_multiple_of(2) || !self.bev_w.is_multiple_of(2) {
-            return Err("the BEV width and grid sides must be even (positional halves, 2×2 merge)".into());
+            let field = match (c.is_multiple_of(2), self.bev_h.is_multiple_of(2)) {
+                (false, _) => "backbone.fpn_width",
+                (true, false) => "bev_h",
+                (true, true) => "bev_w",
+            };
+            return Err(invalid(
+                field,
+                "the BEV width and grid sides must be even (positional halves, 2×2 merge)".into(),
+            ));
         }
         if self.backbone.out_stages.is_empty()
             || self.backbone.out_stages.iter().any(|&s| s >= self.backbone.blocks.len())
         {
-            return Err("the FPN needs at least one existing backbone stage".into());
+            return Err(invalid("backbone.out_stages", "the FPN needs at least one existing backbone stage".into()));
         }
         Ok(())
     }
@@ -171,7 +181,7 @@ pub struct BevEncoder {
 impl BevEncoder {
     /// Fresh weights from `init`.
     pub fn new(c: &BevConfig, init: &mut Init) -> Result<Self> {
-        c.validate().map_err(ModelError::Input)?;
+        c.validate()?;
         let d = c.dim();
         let levels = c.backbone.out_stages.len();
         Ok(BevEncoder {
