@@ -1,5 +1,6 @@
 //! The model verbs end to end: `inspect hf` on the Hugging Face reference (tiny Qwen3-VL) gives the reference's
-//! greedy tokens, bad requests are clear errors, and `bench model` / `bench actor` print their measurements.
+//! greedy tokens, bad requests are clear errors, `bench model` / `bench actor` print their measurements, and
+//! `train sft` → `eval` runs end to end with the JSON the issue fixes.
 
 #![cfg(feature = "model")]
 
@@ -92,4 +93,62 @@ fn bench_model_and_actor_print_their_measurements() {
     let bad = drivestack(&["bench", "actor", "--preset", "huge"]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("huge"));
+}
+
+#[test]
+fn train_sft_resumes_and_eval_prints_one_summary() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let data = tmp.path().join("world");
+    let run = tmp.path().join("run");
+    let (d, r) = (data.to_str().unwrap(), run.to_str().unwrap());
+    ok(&["generate", "--out", d, "--logs", "3", "--seed", "5", "--images", "none"]);
+    let train = [
+        "train",
+        "sft",
+        "--dataset",
+        d,
+        "--out",
+        r,
+        "--preset",
+        "tiny",
+        "--steps",
+        "2",
+        "--workers",
+        "1",
+        "--val-split",
+        "none",
+        "--checkpoint-every",
+        "1",
+        "--json",
+    ];
+    let lines = json_lines(&ok(&train));
+    assert_eq!(lines.len(), 2, "one metrics object per step");
+    for (k, m) in lines.iter().enumerate() {
+        assert_eq!(m["step"], k as u64 + 1);
+        for key in ["lr", "loss", "ce_r", "ce_m", "l_mask", "l_attn", "grad_norm", "samples_per_s", "wall_s"] {
+            assert!(m[key].is_number(), "step {k}: `{key}` is not a number: {m}");
+        }
+    }
+    assert!(run.join("config.toml").is_file() && run.join("codebook").is_dir());
+    // The same command on the finished run resumes at its last checkpoint and has nothing left to do.
+    assert!(json_lines(&ok(&train)).is_empty());
+    // Another seed on the same run directory is refused, naming the setting.
+    let other = drivestack(&[&train[..], &["--seed", "9"]].concat());
+    assert!(!other.status.success());
+    assert!(String::from_utf8_lossy(&other.stderr).contains("seed"), "{}", String::from_utf8_lossy(&other.stderr));
+
+    let stdout = ok(&["eval", "--checkpoint", r, "--dataset", d, "--json"]);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    let o = v.as_object().expect("one object");
+    let keys = ["epdms", "pdms", "nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec", "scenes"];
+    assert_eq!(o.len(), keys.len(), "{v}");
+    for key in &keys[..11] {
+        let x = o[*key].as_f64().unwrap_or_else(|| panic!("`{key}` is not a number: {v}"));
+        assert!((0.0..=1.0).contains(&x), "`{key}` = {x}");
+    }
+    assert!(o["scenes"].as_u64().expect("scenes") > 0);
+    // The per-token CSV lands in the run directory by default, one row per scene plus the header.
+    let csv = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv in the run directory");
+    assert_eq!(csv.lines().count() as u64, o["scenes"].as_u64().unwrap() + 1);
+    assert!(run.join("eval.txt").is_file());
 }

@@ -90,7 +90,7 @@ pub struct EvalArgs {
     /// The evaluated split.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Where eval.csv and eval.txt go (default: the checkpoint).
+    /// Where eval.csv and eval.txt go (default: the --checkpoint directory as given, i.e. the run directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Neighbours of the ego-knn baseline.
@@ -256,7 +256,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     };
     let report = drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    let out = args.out.clone().unwrap_or_else(|| report.checkpoint.clone());
+    let out = args.out.clone().unwrap_or_else(|| args.checkpoint.clone());
     let [csv, txt] = report.write(&out)?;
     let s = report.actor();
     let m = &s.means;
