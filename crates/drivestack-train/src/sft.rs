@@ -197,10 +197,9 @@ pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(Act
     } else {
         base.tok
     };
-    config.vlm.text.vocab_size = config.vlm.text.vocab_size.max(config.vocab.len() as usize);
-    if cfg.init.vlm.is_none() {
-        config.vlm.text.vocab_size = config.vocab.len() as usize;
-    }
+    // A checkpoint's embedding may hold more rows than the action layout needs (Qwen pads its vocabulary).
+    let need = config.vocab.len() as usize;
+    config.vlm.text.vocab_size = if cfg.init.vlm.is_some() { config.vlm.text.vocab_size.max(need) } else { need };
     config.mode = match cfg.bev {
         BevSwitch::None => BevMode::NoBev,
         BevSwitch::Tokens => BevMode::InputOnly,

@@ -417,7 +417,9 @@ impl Actor {
                 )));
             }
         }
+        let padded = layouts.iter().any(|l| !l.padding.is_empty());
         let mut ids = Vec::new();
+        // Attention masks only when some row is padded (the common unpadded batch builds none).
         let mut masks = Vec::new();
         // Which item each batch row belongs to.
         let mut row_item = Vec::new();
@@ -425,11 +427,12 @@ impl Actor {
             let rows = if it.obs.raster_front.is_some() { 2 } else { 1 };
             for _ in 0..rows {
                 ids.push(lay.ids.clone());
-                masks.push(lay.attention_mask());
+                if padded {
+                    masks.push(lay.attention_mask());
+                }
                 row_item.push(k as i64);
             }
         }
-        let padded = layouts.iter().any(|l| !l.padding.is_empty());
         let padding: Option<Vec<Vec<bool>>> =
             padded.then(|| masks.iter().map(|m| m.iter().map(|&x| x == 0).collect()).collect());
         let b = ids.len();
