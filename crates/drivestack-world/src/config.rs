@@ -17,7 +17,7 @@
 //!
 //! [split]
 //! val = 0.1
-//! test = 0.1
+//! test = 0.12
 //!
 //! [events]                  # situations staged near the ego, each a rate per simulated minute
 //! blocked_lane_per_min = 4.0
@@ -216,7 +216,8 @@ pub struct TrafficConfig {
 pub struct SplitConfig {
     /// Default 0.1. With three logs or more, at least one log is validation.
     pub val: f64,
-    /// Default 0.1. With three logs or more, at least one log is test.
+    /// Default 0.12 (6 of 50 logs, so that the filtered test split holds 100 scenes or more; 5 logs kept as
+    /// few as 98). With three logs or more, at least one log is test.
     pub test: f64,
 }
 
@@ -250,7 +251,7 @@ impl Default for TrafficConfig {
 
 impl Default for SplitConfig {
     fn default() -> Self {
-        Self { val: 0.1, test: 0.1 }
+        Self { val: 0.1, test: 0.12 }
     }
 }
 
