@@ -121,9 +121,12 @@ pub struct CodebookConfig {
 
 impl Default for CodebookConfig {
     fn default() -> Self {
-        // The `small` preset's size: a few hundred training trajectories give too few moving segments for the
-        // preset's 64 × 256, and 16 × 64 still reconstructs held-out experts to ~0.06–0.1 m ADE.
-        CodebookConfig { scales: 16, codes: 64 }
+        // The from-scratch presets' size: the paper preset's 64 scale levels (what extended comfort needs) with
+        // fewer shapes. With 16 levels the expert's own round trip through the codebook kept EC in only 37–65 %
+        // of held-out scenes (EC compares consecutive frames' plans, and coarse speed levels make them differ)
+        // and cost 0.04–0.09 EPDMS; 64 levels keep EC where the expert has it (97–100 %) at
+        // ADE ~0.04 m (16-log worlds, seeds 1 and 2, val and test splits). 256 shapes bought nothing more.
+        CodebookConfig { scales: 64, codes: 64 }
     }
 }
 

@@ -47,6 +47,17 @@ fn fit_is_deterministic_and_eval_reports_reconstruction_and_pdms() {
     let (pe, pr) = (v["pdms_expert"].as_f64().expect("scored"), v["pdms_reconstructed"].as_f64().expect("scored"));
     assert!((0.0..=1.0).contains(&pe) && (pe - pr).abs() < 0.05, "{v}");
     assert_eq!(v["pdms_scenes"].as_u64(), Some(scenes), "{v}");
+    // The human-readable form adds the sub-score table of both, whose EPDMS column is the JSON's means.
+    let text = ok(&["tokenizer", "eval", "--codebook", s(&a), "--dataset", s(&data), "--split", "train"]);
+    let row = |name: &str| -> Vec<f64> {
+        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` row: {text}"));
+        line[name.len()..].split_whitespace().map(|x| x.parse().expect("a number")).collect()
+    };
+    for (name, mean) in [("expert ", pe), ("reconstructed ", pr)] {
+        let cells = row(name);
+        assert_eq!(cells.len(), 11, "{text}");
+        assert!((cells[9] - 100.0 * mean).abs() < 0.051, "{name}: {cells:?} vs {mean}");
+    }
 
     // A corrupt tensor file is a clear error naming the file.
     std::fs::write(a.join("codebook.safetensors"), b"garbage").expect("write");

@@ -4,7 +4,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
-use drivestack_pdm::evaluate::{evaluate, BaselinePlanner, PlanInput, ScenePlanner, SceneSet};
+use drivestack_pdm::evaluate::{evaluate, summary_table, BaselinePlanner, PlanInput, ScenePlanner, SceneSet};
 use drivestack_pdm::{PdmError, V2Options};
 use drivestack_scene::dataset::Dataset;
 use drivestack_scene::Trajectory;
@@ -194,12 +194,12 @@ fn eval_cmd(a: &EvalArgs) -> Result<ExitCode> {
         .map(|(_, t)| t)
         .collect();
     let stats = reconstruction_stats(&stored.codebook, &trajs)?;
-    let (pdms_expert, pdms_reconstructed, pdms_scenes, pdms_failed, note) = if a.no_pdms {
-        (None, None, 0, 0, Some("scoring skipped (--no-pdms)".to_string()))
+    let (pdms_expert, pdms_reconstructed, pdms_scenes, pdms_failed, note, table) = if a.no_pdms {
+        (None, None, 0, 0, Some("scoring skipped (--no-pdms)".to_string()), None)
     } else {
         let p = pdms(&ds, &a.split, &stored.codebook)?;
         let note = p.first_error.map(|e| format!("{} scenes not scored, first error: {e}", p.failed));
-        (p.expert, p.reconstructed, p.scored, p.failed, note)
+        (p.expert, p.reconstructed, p.scored, p.failed, note, Some(p.table))
     };
     let s = EvalSummary {
         scenes: stats.trajectories,
@@ -232,6 +232,9 @@ fn eval_cmd(a: &EvalArgs) -> Result<ExitCode> {
             ),
             _ => println!("EPDMS: not computed"),
         }
+        if let Some(t) = &table {
+            print!("{t}");
+        }
         if let Some(n) = &s.pdms_note {
             println!("note: {n}");
         }
@@ -245,6 +248,8 @@ struct PdmsSummary {
     scored: usize,
     failed: usize,
     first_error: Option<String>,
+    /// The sub-score table of the expert and its reconstruction (which terms the codebook costs, e.g. EC).
+    table: String,
 }
 
 /// The expert's plan after a round trip through the codebook (encode, then decode). Like the expert it reads
@@ -284,5 +289,14 @@ fn pdms(ds: &Dataset, split: &str, cb: &Codebook) -> Result<PdmsSummary> {
     let failed = expert.len() - ok.len();
     let first_error = expert.iter().zip(reconstructed).find_map(|(e, r)| e.error.clone().or_else(|| r.error.clone()));
     let mean = |f: fn(&(f64, f64)) -> f64| (!ok.is_empty()).then(|| ok.iter().map(f).sum::<f64>() / ok.len() as f64);
-    Ok(PdmsSummary { expert: mean(|x| x.0), reconstructed: mean(|x| x.1), scored: ok.len(), failed, first_error })
+    let (se, sr) = (scores[0].summary(), scores[1].summary());
+    let table = summary_table(&[("expert", &se), ("reconstructed", &sr)]);
+    Ok(PdmsSummary {
+        expert: mean(|x| x.0),
+        reconstructed: mean(|x| x.1),
+        scored: ok.len(),
+        failed,
+        first_error,
+        table,
+    })
 }
