@@ -14,13 +14,14 @@ use drivestack_model::cpu_device;
 use drivestack_pdm::baselines::Baseline;
 use drivestack_pdm::evaluate::{evaluate, summary_table, PlanInput, PlannerScores, ScenePlanner, SceneSet, Summary};
 use drivestack_pdm::score::V2Options;
-use drivestack_pdm::PdmError;
+use drivestack_pdm::{MetricCache, PdmError, PreparedCache};
 use drivestack_raster::CameraRenderer;
 use drivestack_scene::dataset::atomic_write;
 use drivestack_scene::Scene;
 use drivestack_tokenizer::ActionTokenizer;
 
 use crate::error::{Result, TrainError};
+use crate::grpo::{candidate_reward, DrivingTerms, FormatTerms, RewardConfig};
 use crate::observe::{observe, trajectory_of, weather_of, ImageRoot, ObservationSpec};
 use crate::run::{ACTOR_DIR, CHECKPOINTS_DIR, CODEBOOK_DIR};
 
@@ -89,6 +90,36 @@ impl ScenePlanner for Precomputed {
     }
 }
 
+/// Sampled candidates next to the greedy plan (`eval --k`): what stage 2 raises and stage 3 chooses from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CandidateOptions {
+    /// Candidates per scene (≥ 1): the greedy plan and K − 1 sampled ones, or K sampled with `sample_only`.
+    pub k: usize,
+    /// No greedy candidate.
+    pub sample_only: bool,
+    /// Sampling temperature (> 0).
+    pub temperature: f32,
+    /// Grammar-masked sampling (off: the whole vocabulary, so some candidates may not decode).
+    pub grammar: bool,
+    /// Seed of the sampling streams (mixed with the scene's index).
+    pub seed: u64,
+}
+
+/// What the candidates of an evaluation scored.
+pub struct CandidateReport {
+    /// Candidates per scene.
+    pub k: usize,
+    /// The candidate with the best true EPDMS (one frame) per scene, scored like a planner: an oracle (the
+    /// scene's future chooses), the upper bound a critic can reach and the quantity stage 2 should raise.
+    pub best_of_k: PlannerScores,
+    /// Its summary.
+    pub best_of_k_summary: Summary,
+    /// Mean r_driving = (NC + TTC + DAC)/3 (NAVSIM v1) over the sampled candidates, undecodable ones counting 0.
+    pub sampled_driving_reward: f64,
+    /// Share of the sampled candidates that do not decode.
+    pub sampled_invalid_share: f64,
+}
+
 /// The scores of one evaluation.
 pub struct EvalReport {
     /// The evaluated checkpoint.
@@ -97,6 +128,8 @@ pub struct EvalReport {
     pub scores: Vec<PlannerScores>,
     /// Their summaries, same order.
     pub summaries: Vec<Summary>,
+    /// With [`CandidateOptions`]: the candidates' scores.
+    pub candidates: Option<CandidateReport>,
 }
 
 impl EvalReport {
@@ -107,8 +140,11 @@ impl EvalReport {
 
     /// The Table-I-style sub-score table, the actor first.
     pub fn table(&self) -> String {
-        let rows: Vec<(&str, &Summary)> =
+        let mut rows: Vec<(&str, &Summary)> =
             self.scores.iter().zip(&self.summaries).map(|(p, s)| (p.planner.as_str(), s)).collect();
+        if let Some(c) = &self.candidates {
+            rows.insert(1, (c.best_of_k.planner.as_str(), &c.best_of_k_summary));
+        }
         summary_table(&rows)
     }
 
@@ -140,14 +176,24 @@ pub struct EvalInputs<'a> {
 }
 
 /// Evaluates `checkpoint` on `inputs` (`ego-knn` with k = `knn`; `opts` the scorer's options, e.g. the human
-/// filter). `progress` is called once per planned scene and once per scored scene and planner.
+/// filter; `candidates`: sampled candidates besides the greedy plan). `progress` is called once per planned
+/// scene and once per scored scene and planner.
 pub fn evaluate_checkpoint(
     checkpoint: &Path,
     inputs: &EvalInputs<'_>,
     knn: usize,
     opts: V2Options,
+    candidates: Option<CandidateOptions>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<EvalReport> {
+    if let Some(c) = candidates {
+        if c.k == 0 || !(c.temperature.is_finite() && c.temperature > 0.0) {
+            return Err(TrainError::Input(format!(
+                "candidates: k {} must be at least 1 and the temperature {} finite and > 0",
+                c.k, c.temperature
+            )));
+        }
+    }
     let EvalInputs { set, train, world_seed, images } = *inputs;
     let ck = resolve_checkpoint(checkpoint)?;
     let actor_dir = ck.join(ACTOR_DIR);
@@ -158,7 +204,9 @@ pub fn evaluate_checkpoint(
     let spec = ObservationSpec::of(&actor.config, false);
     let mut renderer = CameraRenderer::default();
     let mut plans = BTreeMap::new();
-    for scene in &set.scenes {
+    let end = codebook.vocabulary().end_id;
+    let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
+    for (i, scene) in set.scenes.iter().enumerate() {
         let map = set.maps.get(&scene.map_name).ok_or_else(|| {
             TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name))
         })?;
@@ -166,6 +214,24 @@ pub fn evaluate_checkpoint(
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
         let prefix = actor.prefill(&tok, &obs)?;
         let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens.into_iter().next().unwrap_or_default();
+        if let Some(c) = candidates {
+            let mut list = Vec::with_capacity(c.k);
+            if !c.sample_only {
+                list.push(ids.iter().copied().chain([end]).collect());
+            }
+            let n = c.k - list.len();
+            if n > 0 {
+                let seed = c.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                let decoding = ActionDecoding::Sample { temperature: c.temperature, seed };
+                for mut t in actor.decode_candidates_with(&prefix, 0, n, decoding, c.grammar)?.tokens {
+                    if c.grammar {
+                        t.push(end);
+                    }
+                    list.push(t);
+                }
+            }
+            sampled.push(list);
+        }
         let plan = trajectory_of(&codebook, &ids)
             .map(|t| t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>())
             .map_err(Arc::new);
@@ -182,5 +248,82 @@ pub fn evaluate_checkpoint(
     planners.extend(baselines.iter().map(|b| b.as_ref()));
     let scores = evaluate(set, &planners, opts, progress);
     let summaries = scores.iter().map(|s| s.summary()).collect();
-    Ok(EvalReport { checkpoint: ck, scores, summaries })
+    let candidates = match candidates {
+        Some(c) => Some(score_candidates(set, &codebook, &sampled, c, opts, progress)?),
+        None => None,
+    };
+    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates })
+}
+
+/// Scores every scene's candidates on their own (each with the scene's PDM-Closed reference): the driving reward
+/// of the sampled ones, and the best one by one-frame EPDMS, which is then scored as a planner.
+fn score_candidates(
+    set: &SceneSet,
+    codebook: &ActionTokenizer,
+    lists: &[Vec<Vec<u32>>],
+    c: CandidateOptions,
+    opts: V2Options,
+    progress: &(dyn Fn() + Sync),
+) -> Result<CandidateReport> {
+    use rayon::prelude::*;
+    let reward = RewardConfig { driving: DrivingTerms::NcTtcDac, format: FormatTerms::None, alpha_fmt: 0.0 };
+    let first_sampled = usize::from(!c.sample_only);
+    type SceneResult = (Option<Vec<[f64; 3]>>, Vec<(f64, bool)>);
+    let per_scene: Vec<Result<SceneResult>> = set
+        .scenes
+        .par_iter()
+        .zip(lists)
+        .map(|(scene, list)| {
+            let map = set.maps.get(&scene.map_name).ok_or_else(|| {
+                TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name))
+            })?;
+            let scoring = |e: PdmError| TrainError::Input(format!("scene {}: {e}", scene.token));
+            let cache = PreparedCache::new(&MetricCache::from_scene(scene, map).map_err(scoring)?).map_err(scoring)?;
+            let mut best: Option<(f64, Vec<[f64; 3]>)> = None;
+            let mut rewards = Vec::new();
+            for (j, ids) in list.iter().enumerate() {
+                let r = candidate_reward(&reward, codebook, &cache, ids)?;
+                if j >= first_sampled {
+                    rewards.push((r.driving, r.valid));
+                }
+                if !r.valid {
+                    continue;
+                }
+                let tail = drivestack_tokenizer::action_tail(ids, codebook.vocabulary().end_id);
+                let plan: Vec<[f64; 3]> =
+                    trajectory_of(codebook, tail)?.poses.iter().map(|p| [p.x, p.y, p.heading]).collect();
+                let epdms = cache.score_v2(&plan, opts).map_err(scoring)?.epdms;
+                if best.as_ref().is_none_or(|(b, _)| epdms > *b) {
+                    best = Some((epdms, plan));
+                }
+            }
+            Ok((best.map(|b| b.1), rewards))
+        })
+        .collect();
+    let mut plans = BTreeMap::new();
+    let (mut sum, mut n, mut invalid) = (0.0, 0usize, 0usize);
+    for (scene, r) in set.scenes.iter().zip(per_scene) {
+        let (best, rewards) = r?;
+        for (d, valid) in rewards {
+            sum += d;
+            n += 1;
+            invalid += usize::from(!valid);
+        }
+        let plan = best.ok_or_else(|| {
+            Arc::new(TrainError::Input(format!("scene {}: none of the {} candidates decodes", scene.token, c.k)))
+        });
+        plans.insert(scene.token.clone(), plan);
+    }
+    let name = format!("actor (best of {}, oracle)", c.k);
+    let best = Precomputed { name, plans };
+    let best_of_k = evaluate(set, &[&best as &dyn ScenePlanner], opts, progress).remove(0);
+    let best_of_k_summary = best_of_k.summary();
+    let share = |x: usize| if n == 0 { 0.0 } else { x as f64 / n as f64 };
+    Ok(CandidateReport {
+        k: c.k,
+        best_of_k,
+        best_of_k_summary,
+        sampled_driving_reward: if n == 0 { 0.0 } else { sum / n as f64 },
+        sampled_invalid_share: share(invalid),
+    })
 }

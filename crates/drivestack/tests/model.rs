@@ -151,4 +151,26 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     let csv = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv in the run directory");
     assert_eq!(csv.lines().count() as u64, o["scenes"].as_u64().unwrap() + 1);
     assert!(run.join("eval.txt").is_file());
+
+    // With candidates: the summary stays the greedy plan's, next to the best-of-K oracle and the sampled
+    // candidates' driving reward.
+    let stdout = ok(&["eval", "--checkpoint", r, "--dataset", d, "--k", "3", "--json"]);
+    let w: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    for key in keys {
+        assert_eq!(w[key], v[key], "`{key}`: the greedy summary moved: {w}");
+    }
+    assert_eq!(w["k"], 3);
+    let best = w["best_of_k"].as_object().expect("best_of_k is an object");
+    assert_eq!(best.len(), keys.len(), "{w}");
+    assert_eq!(best["scenes"], v["scenes"]);
+    for key in ["sampled_driving_reward", "sampled_invalid_share"] {
+        let x = w[key].as_f64().unwrap_or_else(|| panic!("`{key}` is not a number: {w}"));
+        assert!((0.0..=1.0).contains(&x), "`{key}` = {x}");
+    }
+    // Grammar-masked sampling never writes an undecodable candidate.
+    let stdout = ok(&["eval", "--checkpoint", r, "--dataset", d, "--k", "2", "--sample", "--grammar", "--json"]);
+    let g: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(g["sampled_invalid_share"], 0.0, "{g}");
+    let bad = drivestack(&["eval", "--checkpoint", r, "--dataset", d, "--k", "2", "--temperature", "0"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("temperature"));
 }

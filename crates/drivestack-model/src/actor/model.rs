@@ -644,7 +644,7 @@ impl Actor {
     /// as the logits window. Returns per row the ids and their log-probabilities under the decoding's
     /// distribution (the grammar-masked softmax at the temperature); the end token is not decoded.
     pub fn decode_actions(&self, prefix: &ActorPrefix, decoding: ActionDecoding) -> Result<Generation> {
-        self.decode_from(prefix.cache.clone(), prefix.logits.clone(), decoding)
+        self.decode_from(prefix.cache.clone(), prefix.logits.clone(), decoding, true)
     }
 
     /// `n` action tails of one prompt: row `row` of `prefix` forked `n` times (its keys and values shared, not
@@ -656,25 +656,47 @@ impl Actor {
         n: usize,
         decoding: ActionDecoding,
     ) -> Result<Generation> {
+        self.decode_candidates_with(prefix, row, n, decoding, true)
+    }
+
+    /// [`Actor::decode_candidates`] with the tail grammar as a switch. With `grammar` off the whole vocabulary
+    /// is sampled (what stage 2's format reward needs: paper supplementary S2) for up to 2S + 1 tokens, a row
+    /// stopping at the end token, which its tokens then include; the log-probabilities are those of the
+    /// unmasked softmax at the temperature. With it on, exactly 2S grammatical tokens and no end token.
+    pub fn decode_candidates_with(
+        &self,
+        prefix: &ActorPrefix,
+        row: usize,
+        n: usize,
+        decoding: ActionDecoding,
+        grammar: bool,
+    ) -> Result<Generation> {
         let b = prefix.cache.batch();
         if row >= b {
             return Err(ModelError::Input(format!("row {row} of a {b}-row prefix")));
         }
         let [_, v] = prefix.logits.dims();
         let first = prefix.logits.clone().narrow(0, row, 1).expand([n, v]);
-        self.decode_from(prefix.cache.fork(row, n), first, decoding)
+        self.decode_from(prefix.cache.fork(row, n), first, decoding, grammar)
     }
 
-    fn decode_from(&self, mut cache: KvCache, first: Tensor<2>, decoding: ActionDecoding) -> Result<Generation> {
+    fn decode_from(
+        &self,
+        mut cache: KvCache,
+        first: Tensor<2>,
+        decoding: ActionDecoding,
+        grammar: bool,
+    ) -> Result<Generation> {
         let n = first.dims()[0];
         let config = GenerateConfig {
-            max_new_tokens: TOKENS_PER_TRAJECTORY,
+            max_new_tokens: TOKENS_PER_TRAJECTORY + usize::from(!grammar),
             sampling: decoding.sampling(),
-            eos_token_ids: Vec::new(),
+            eos_token_ids: if grammar { Vec::new() } else { vec![self.config.vocab.end_id] },
         };
         let mut samplers: Vec<Sampler> = (0..n).map(|r| Sampler::new(config.sampling, r as u64)).collect();
-        let mut grammar = TailGrammar(Grammar::new(self.config.vocab));
-        decode_rows(first, |next| self.vlm.decode(next, &mut cache), &mut samplers, &config, Some(&mut grammar))
+        let mut tail = TailGrammar(Grammar::new(self.config.vocab));
+        let processor: Option<&mut dyn LogitsProcessor> = if grammar { Some(&mut tail) } else { None };
+        decode_rows(first, |next| self.vlm.decode(next, &mut cache), &mut samplers, &config, processor)
     }
 }
 

@@ -85,4 +85,23 @@ fn a_rendered_scene_runs_through_the_paired_pass() {
     assert!(distinct.len() >= 2, "{:?}", cands.tokens);
     assert_eq!(actor.decode_candidates(&prefix, 0, 4, sampled).expect("again"), cands);
     assert!(actor.decode_candidates(&prefix, 2, 1, sampled).is_err(), "a prefix of 2 rows has no row 2");
+
+    // Without the grammar the whole vocabulary is sampled: up to 2S + 1 tokens, the end token only last, and the
+    // first token's log-probability is the unmasked softmax of the prompt's logits.
+    let end = p.config.vocab.end_id;
+    let free = actor.decode_candidates_with(&prefix, 0, 4, sampled, false).expect("unconstrained candidates");
+    let first = prefix.logits.clone().narrow(0, 0, 1).into_data().try_to_vec::<f32>().expect("f32");
+    let mx = first.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    let lz = first.iter().map(|&x| (x as f64 - mx).exp()).sum::<f64>().ln();
+    for (row, lp) in free.tokens.iter().zip(&free.logprobs) {
+        assert!(!row.is_empty() && row.len() <= TOKENS_PER_TRAJECTORY + 1, "{row:?}");
+        assert_eq!(row.len(), lp.len());
+        assert!(row[..row.len() - 1].iter().all(|&id| id != end), "the end token stops a row: {row:?}");
+        let want = first[row[0] as usize] as f64 - mx - lz;
+        assert!((lp[0] as f64 - want).abs() < 1e-4, "{} vs {want}", lp[0]);
+    }
+    // An untrained actor over its whole vocabulary writes tokens the grammar would not have allowed.
+    let grammatical = |row: &Vec<u32>| p.config.vocab.from_ids(&row[..row.len().min(TOKENS_PER_TRAJECTORY)]).is_ok();
+    assert!(free.tokens.iter().any(|r| !grammatical(r)), "{:?}", free.tokens);
+    assert_eq!(actor.decode_candidates_with(&prefix, 0, 4, sampled, true).expect("grammar on"), cands);
 }

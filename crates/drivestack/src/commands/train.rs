@@ -105,6 +105,24 @@ pub struct EvalArgs {
     /// Print exactly one JSON summary object.
     #[arg(long)]
     pub json: bool,
+    /// Candidates per scene: the greedy plan plus K − 1 sampled ones (all K sampled with --sample). Adds the
+    /// best-of-K oracle row (the candidate with the best true EPDMS per scene) and the sampled candidates' mean
+    /// driving reward (NC + TTC + DAC)/3; the summary stays the greedy plan's.
+    #[arg(long, default_value_t = 1)]
+    pub k: usize,
+    /// With --k: K sampled candidates and no greedy one.
+    #[arg(long)]
+    pub sample: bool,
+    /// Sampling temperature of the candidates.
+    #[arg(long, default_value_t = 1.0)]
+    pub temperature: f32,
+    /// Sample the candidates under the action grammar (default: the whole vocabulary, as stage 2 samples, so
+    /// some candidates may not decode; they count 0).
+    #[arg(long)]
+    pub grammar: bool,
+    /// Seed of the candidates' sampling.
+    #[arg(long, default_value_t = 0)]
+    pub sample_seed: u64,
 }
 
 /// What identifies a dataset for a run: its path and its manifest's checksum.
@@ -254,20 +272,52 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         world_seed: ds.manifest().seed,
         images: Some(ds.dir()),
     };
-    let report = drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, &|| bar.inc(1))?;
+    let candidates = (args.k > 1 || args.sample).then_some(drivestack_train::eval::CandidateOptions {
+        k: args.k,
+        sample_only: args.sample,
+        temperature: args.temperature,
+        grammar: args.grammar,
+        seed: args.sample_seed,
+    });
+    if candidates.is_some() {
+        bar.inc_length(n);
+    }
+    let report =
+        drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, candidates, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let out = args.out.clone().unwrap_or_else(|| args.checkpoint.clone());
     let [csv, txt] = report.write(&out)?;
     let s = report.actor();
-    let m = &s.means;
     if args.json {
-        let v = serde_json::json!({
-            "epdms": m.score, "pdms": s.pdms_v1, "nc": m.nc, "dac": m.dac, "ddc": m.ddc, "tlc": m.tlc, "ep": m.ep,
-            "ttc": m.ttc, "lk": m.lk, "hc": m.hc, "ec": m.ec, "scenes": s.scenes,
-        });
+        let keys = |s: &drivestack_pdm::evaluate::Summary| {
+            let m = &s.means;
+            serde_json::json!({
+                "epdms": m.score, "pdms": s.pdms_v1, "nc": m.nc, "dac": m.dac, "ddc": m.ddc, "tlc": m.tlc,
+                "ep": m.ep, "ttc": m.ttc, "lk": m.lk, "hc": m.hc, "ec": m.ec, "scenes": s.scenes,
+            })
+        };
+        let mut v = keys(s);
+        if let Some(c) = &report.candidates {
+            v["k"] = c.k.into();
+            v["best_of_k"] = keys(&c.best_of_k_summary);
+            v["sampled_driving_reward"] = c.sampled_driving_reward.into();
+            v["sampled_invalid_share"] = c.sampled_invalid_share.into();
+        }
         println!("{v}");
     } else {
         print!("{}", report.table());
+        if let Some(c) = &report.candidates {
+            println!(
+                "{} candidates per scene ({}, temperature {}, {}): sampled driving reward (NC + TTC + DAC)/3 {:.3}, \
+                 {:.1} % of the sampled candidates do not decode",
+                c.k,
+                if args.sample { "all sampled" } else { "greedy + sampled" },
+                args.temperature,
+                if args.grammar { "grammar-masked" } else { "unconstrained" },
+                c.sampled_driving_reward,
+                100.0 * c.sampled_invalid_share
+            );
+        }
         println!("\n{} scenes of split `{}`; written: {} and {}", s.scenes, args.split, csv.display(), txt.display());
     }
     Ok(ExitCode::SUCCESS)
