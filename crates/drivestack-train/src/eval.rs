@@ -314,7 +314,7 @@ fn score_candidates(
         });
         plans.insert(scene.token.clone(), plan);
     }
-    let name = format!("actor (best of {}, oracle)", c.k);
+    let name = format!("best-of-{} oracle", c.k);
     let best = Precomputed { name, plans };
     let best_of_k = evaluate(set, &[&best as &dyn ScenePlanner], opts, progress).remove(0);
     let best_of_k_summary = best_of_k.summary();
