@@ -303,7 +303,14 @@ fn score_candidates(
     let mut plans = BTreeMap::new();
     let (mut sum, mut n, mut invalid) = (0.0, 0usize, 0usize);
     for (scene, r) in set.scenes.iter().zip(per_scene) {
-        let (best, rewards) = r?;
+        // A scene that cannot be scored (no metric cache) is an unscored row of the oracle, as `evaluate` has it.
+        let (best, rewards) = match r {
+            Ok(x) => x,
+            Err(e) => {
+                plans.insert(scene.token.clone(), Err(Arc::new(e)));
+                continue;
+            }
+        };
         for (d, valid) in rewards {
             sum += d;
             n += 1;
