@@ -139,8 +139,13 @@ pub fn evaluate(
     opts: V2Options,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<PlannerScores> {
-    let scenes = &set.scenes;
-    let caches: Vec<Result<MetricCache, PdmError>> = scenes
+    evaluate_with_caches(set, &metric_caches(set, progress), planners, opts, progress)
+}
+
+/// Every scene's metric cache, in scene order (`progress` once per scene): what [`evaluate_with_caches`] scores
+/// against, built once for a caller that also scores against the caches itself.
+pub fn metric_caches(set: &SceneSet, progress: &(dyn Fn() + Sync)) -> Vec<Result<MetricCache, PdmError>> {
+    set.scenes
         .par_iter()
         .map(|s| {
             let r = match set.maps.get(&s.map_name) {
@@ -150,7 +155,22 @@ pub fn evaluate(
             progress();
             r
         })
-        .collect();
+        .collect()
+}
+
+/// [`evaluate`] against caches from [`metric_caches`] of the same set (`progress` once per scene and planner).
+///
+/// # Panics
+/// When `caches` does not hold one entry per scene of `set`.
+pub fn evaluate_with_caches(
+    set: &SceneSet,
+    caches: &[Result<MetricCache, PdmError>],
+    planners: &[&dyn ScenePlanner],
+    opts: V2Options,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<PlannerScores> {
+    let scenes = &set.scenes;
+    assert_eq!(caches.len(), scenes.len(), "evaluate_with_caches: one cache per scene");
     // What the planners see of each scene, built once for all of them.
     let observations: Vec<Observation> = scenes.par_iter().map(Scene::observation).collect();
     // EC pairs each scene with the scene of the previous frame of its log, when the set has it.
@@ -168,7 +188,7 @@ pub fn evaluate(
         .map(|planner| {
             scenes
                 .par_iter()
-                .zip(&caches)
+                .zip(caches)
                 .zip(&observations)
                 .map(|((s, c), obs)| {
                     let c = c.as_ref().map_err(|e| (SceneError::Cache(e), None))?;
@@ -199,7 +219,7 @@ pub fn evaluate(
             states
                 .iter()
                 .map(|per_scene| {
-                    let row = score_row(&scenes[i].token, &prepared, per_scene, &caches, i, prev_of[i], opts);
+                    let row = score_row(&scenes[i].token, &prepared, per_scene, caches, i, prev_of[i], opts);
                     progress();
                     row
                 })

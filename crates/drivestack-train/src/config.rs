@@ -122,10 +122,10 @@ pub struct CodebookConfig {
 impl Default for CodebookConfig {
     fn default() -> Self {
         // The from-scratch presets' size: the paper preset's 64 scale levels (what extended comfort needs) with
-        // fewer shapes. With 16 levels the expert's own round trip through the codebook kept EC in only 37–65 %
+        // fewer shapes. With 16 levels the expert's own round trip through the codebook kept EC in only 52–65 %
         // of held-out scenes (EC compares consecutive frames' plans, and coarse speed levels make them differ)
-        // and cost 0.04–0.09 EPDMS; 64 levels keep EC where the expert has it (97–100 %) at
-        // ADE ~0.04 m (16-log worlds, seeds 1 and 2, val and test splits). 256 shapes bought nothing more.
+        // and cost 0.04–0.06 EPDMS; 64 levels keep EC where the expert has it (97–100 %) at
+        // ADE ~0.04 m (16-log worlds, seeds 1 and 2, val and test splits). 256 shapes scored the same (world 2 val).
         CodebookConfig { scales: 64, codes: 64 }
     }
 }

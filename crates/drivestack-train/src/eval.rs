@@ -12,7 +12,9 @@ use drivestack_model::actor::checkpoint::load_tokenizer;
 use drivestack_model::actor::{ActionDecoding, Actor};
 use drivestack_model::cpu_device;
 use drivestack_pdm::baselines::Baseline;
-use drivestack_pdm::evaluate::{evaluate, summary_table, PlanInput, PlannerScores, ScenePlanner, SceneSet, Summary};
+use drivestack_pdm::evaluate::{
+    evaluate_with_caches, metric_caches, summary_table, PlanInput, PlannerScores, ScenePlanner, SceneSet, Summary,
+};
 use drivestack_pdm::score::V2Options;
 use drivestack_pdm::{MetricCache, PdmError, PreparedCache};
 use drivestack_raster::CameraRenderer;
@@ -21,8 +23,8 @@ use drivestack_scene::Scene;
 use drivestack_tokenizer::ActionTokenizer;
 
 use crate::error::{Result, TrainError};
-use crate::grpo::{candidate_reward, DrivingTerms, FormatTerms, RewardConfig};
-use crate::observe::{observe, trajectory_of, weather_of, ImageRoot, ObservationSpec};
+use crate::grpo::{candidate_plan, driving_reward, driving_scores, DrivingTerms};
+use crate::observe::{observe, plan_of, weather_of, ImageRoot, ObservationSpec};
 use crate::run::{ACTOR_DIR, CHECKPOINTS_DIR, CODEBOOK_DIR};
 
 /// The checkpoint of a run with the lowest validation cross-entropy (`val.jsonl`) among those still on disk.
@@ -175,6 +177,14 @@ pub struct EvalInputs<'a> {
     pub images: Option<&'a Path>,
 }
 
+/// How many times [`evaluate_checkpoint`] calls its `progress` for `scenes` scenes: once per planned scene,
+/// once per metric cache, and once per scene and scored planner (the actor, the oracle with candidates, the
+/// baselines).
+pub fn progress_steps(scenes: usize, with_candidates: bool) -> u64 {
+    let planners = 1 + usize::from(with_candidates) + Baseline::ALL.len();
+    (scenes * (2 + planners)) as u64
+}
+
 /// Evaluates `checkpoint` on `inputs` (`ego-knn` with k = `knn`; `opts` the scorer's options, e.g. the human
 /// filter; `candidates`: sampled candidates besides the greedy plan). `progress` is called once per planned
 /// scene and once per scored scene and planner.
@@ -207,9 +217,7 @@ pub fn evaluate_checkpoint(
     let end = codebook.vocabulary().end_id;
     let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
     for (i, scene) in set.scenes.iter().enumerate() {
-        let map = set.maps.get(&scene.map_name).ok_or_else(|| {
-            TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name))
-        })?;
+        let map = map_of(set, scene)?;
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
         let prefix = actor.prefill(&tok, &obs)?;
@@ -232,10 +240,7 @@ pub fn evaluate_checkpoint(
             }
             sampled.push(list);
         }
-        let plan = trajectory_of(&codebook, &ids)
-            .map(|t| t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>())
-            .map_err(Arc::new);
-        plans.insert(scene.token.clone(), plan);
+        plans.insert(scene.token.clone(), plan_of(&codebook, &ids).map_err(Arc::new));
         progress();
     }
     let actor_planner = Precomputed { name: ACTOR_NAME.into(), plans };
@@ -244,93 +249,95 @@ pub fn evaluate_checkpoint(
         .map(|b| b.planner(train, knn))
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;
+    // One metric cache per scene, for choosing the best candidates and for scoring every planner.
+    let caches = metric_caches(set, progress);
+    let best = candidates.map(|c| best_candidates(set, &caches, &codebook, &sampled, c, opts));
     let mut planners: Vec<&dyn ScenePlanner> = vec![&actor_planner];
+    if let Some((oracle, ..)) = &best {
+        planners.push(oracle);
+    }
     planners.extend(baselines.iter().map(|b| b.as_ref()));
-    let scores = evaluate(set, &planners, opts, progress);
+    let mut scores = evaluate_with_caches(set, &caches, &planners, opts, progress);
+    let candidates = best.map(|(_, k, sampled_driving_reward, sampled_invalid_share)| {
+        let best_of_k = scores.remove(1);
+        CandidateReport {
+            k,
+            best_of_k_summary: best_of_k.summary(),
+            best_of_k,
+            sampled_driving_reward,
+            sampled_invalid_share,
+        }
+    });
     let summaries = scores.iter().map(|s| s.summary()).collect();
-    let candidates = match candidates {
-        Some(c) => Some(score_candidates(set, &codebook, &sampled, c, opts, progress)?),
-        None => None,
-    };
     Ok(EvalReport { checkpoint: ck, scores, summaries, candidates })
 }
 
-/// Scores every scene's candidates on their own (each with the scene's PDM-Closed reference): the driving reward
-/// of the sampled ones, and the best one by one-frame EPDMS, which is then scored as a planner.
-fn score_candidates(
+/// The map of `scene`, which the set must have loaded.
+fn map_of<'a>(set: &'a SceneSet, scene: &Scene) -> Result<&'a drivestack_scene::Map> {
+    set.maps
+        .get(&scene.map_name)
+        .ok_or_else(|| TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name)))
+}
+
+/// Every scene's candidates scored on their own against the scene's metric cache (one simulation each): the
+/// best one by one-frame EPDMS becomes the oracle planner's plan (a scene without a cache or a decodable
+/// candidate is its unscored row), and the sampled ones give the mean driving reward (NC + TTC + DAC)/3 and the
+/// share that does not decode. Returns the oracle, K, the reward and the share.
+fn best_candidates(
     set: &SceneSet,
+    caches: &[std::result::Result<MetricCache, PdmError>],
     codebook: &ActionTokenizer,
     lists: &[Vec<Vec<u32>>],
     c: CandidateOptions,
     opts: V2Options,
-    progress: &(dyn Fn() + Sync),
-) -> Result<CandidateReport> {
+) -> (Precomputed, usize, f64, f64) {
     use rayon::prelude::*;
-    let reward = RewardConfig { driving: DrivingTerms::NcTtcDac, format: FormatTerms::None, alpha_fmt: 0.0 };
     let first_sampled = usize::from(!c.sample_only);
-    type SceneResult = (Option<Vec<[f64; 3]>>, Vec<(f64, bool)>);
-    let per_scene: Vec<Result<SceneResult>> = set
+    // Per scene the best plan, and per sampled candidate its driving reward (`None`: it does not decode).
+    type SceneResult = Result<(Option<Vec<[f64; 3]>>, Vec<Option<f64>>)>;
+    let per_scene: Vec<SceneResult> = set
         .scenes
         .par_iter()
+        .zip(caches)
         .zip(lists)
-        .map(|(scene, list)| {
-            let map = set.maps.get(&scene.map_name).ok_or_else(|| {
-                TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name))
-            })?;
-            let scoring = |e: PdmError| TrainError::Input(format!("scene {}: {e}", scene.token));
-            let cache = PreparedCache::new(&MetricCache::from_scene(scene, map).map_err(scoring)?).map_err(scoring)?;
+        .map(|((scene, cache), list)| {
+            let scoring = |e: &PdmError| TrainError::Input(format!("scene {}: {e}", scene.token));
+            let cache = PreparedCache::new(cache.as_ref().map_err(scoring)?).map_err(|e| scoring(&e))?;
             let mut best: Option<(f64, Vec<[f64; 3]>)> = None;
-            let mut rewards = Vec::new();
+            let mut sampled = Vec::new();
             for (j, ids) in list.iter().enumerate() {
-                let r = candidate_reward(&reward, codebook, &cache, ids)?;
+                let scored = match candidate_plan(codebook, ids) {
+                    Some(plan) => Some((driving_scores(&cache, &plan, Some(opts))?, plan)),
+                    None => None,
+                };
                 if j >= first_sampled {
-                    rewards.push((r.driving, r.valid));
+                    sampled.push(scored.as_ref().map(|(s, _)| driving_reward(DrivingTerms::NcTtcDac, s)));
                 }
-                if !r.valid {
-                    continue;
-                }
-                let tail = drivestack_tokenizer::action_tail(ids, codebook.vocabulary().end_id);
-                let plan: Vec<[f64; 3]> =
-                    trajectory_of(codebook, tail)?.poses.iter().map(|p| [p.x, p.y, p.heading]).collect();
-                let epdms = cache.score_v2(&plan, opts).map_err(scoring)?.epdms;
-                if best.as_ref().is_none_or(|(b, _)| epdms > *b) {
-                    best = Some((epdms, plan));
+                if let Some((s, plan)) = scored {
+                    let epdms = s.epdms.unwrap_or(0.0);
+                    if best.as_ref().is_none_or(|(b, _)| epdms > *b) {
+                        best = Some((epdms, plan));
+                    }
                 }
             }
-            Ok((best.map(|b| b.1), rewards))
+            Ok((best.map(|b| b.1), sampled))
         })
         .collect();
     let mut plans = BTreeMap::new();
     let (mut sum, mut n, mut invalid) = (0.0, 0usize, 0usize);
     for (scene, r) in set.scenes.iter().zip(per_scene) {
-        // A scene that cannot be scored (no metric cache) is an unscored row of the oracle, as `evaluate` has it.
-        let (best, rewards) = match r {
-            Ok(x) => x,
-            Err(e) => {
-                plans.insert(scene.token.clone(), Err(Arc::new(e)));
-                continue;
+        let plan = r.and_then(|(best, sampled)| {
+            for d in sampled {
+                sum += d.unwrap_or(0.0);
+                n += 1;
+                invalid += usize::from(d.is_none());
             }
-        };
-        for (d, valid) in rewards {
-            sum += d;
-            n += 1;
-            invalid += usize::from(!valid);
-        }
-        let plan = best.ok_or_else(|| {
-            Arc::new(TrainError::Input(format!("scene {}: none of the {} candidates decodes", scene.token, c.k)))
+            best.ok_or_else(|| {
+                TrainError::Input(format!("scene {}: none of the {} candidates decodes", scene.token, c.k))
+            })
         });
-        plans.insert(scene.token.clone(), plan);
+        plans.insert(scene.token.clone(), plan.map_err(Arc::new));
     }
-    let name = format!("best-of-{} oracle", c.k);
-    let best = Precomputed { name, plans };
-    let best_of_k = evaluate(set, &[&best as &dyn ScenePlanner], opts, progress).remove(0);
-    let best_of_k_summary = best_of_k.summary();
-    let share = |x: usize| if n == 0 { 0.0 } else { x as f64 / n as f64 };
-    Ok(CandidateReport {
-        k: c.k,
-        best_of_k,
-        best_of_k_summary,
-        sampled_driving_reward: if n == 0 { 0.0 } else { sum / n as f64 },
-        sampled_invalid_share: share(invalid),
-    })
+    let mean = |x: f64| if n == 0 { 0.0 } else { x / n as f64 };
+    (Precomputed { name: format!("best-of-{} oracle", c.k), plans }, c.k, mean(sum), mean(invalid as f64))
 }

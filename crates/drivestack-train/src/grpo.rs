@@ -19,10 +19,11 @@ use drivestack_model::burn::tensor::{Tensor, TensorData};
 use drivestack_pdm::{PreparedCache, V2Options};
 use drivestack_tokenizer::reward::{format_reward, FormatReward, FormatRewardWeights, ALPHA_FMT};
 use drivestack_tokenizer::vocab::action_tail;
-use drivestack_tokenizer::ActionTokenizer;
+use drivestack_tokenizer::{ActionTokenizer, TOKENS_PER_TRAJECTORY};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
+use crate::observe::plan_of;
 
 /// The paper's clipping range ε_c.
 pub const CLIP_RANGE: f64 = 0.18;
@@ -106,8 +107,8 @@ pub struct DrivingScores {
     pub ttc: f64,
     /// NAVSIM v1 drivable area compliance.
     pub dac: f64,
-    /// NAVSIM v1 PDMS (computed only when the driving reward needs it).
-    pub pdms: Option<f64>,
+    /// NAVSIM v1 PDMS.
+    pub pdms: f64,
     /// NAVSIM v2 EPDMS without EC (computed only when the driving reward needs it).
     pub epdms: Option<f64>,
 }
@@ -129,49 +130,63 @@ pub struct CandidateReward {
     pub total: f64,
 }
 
-/// The reward of a candidate whose generated ids are `generated` (up to and including the end token, or the
-/// whole sampled sequence when it never ended), scored against its scene's metric cache. Scoring errors (a
-/// cache without the agent futures v1 needs) are errors, not zero rewards.
+/// The plan of a candidate's generated ids (up to and including the end token, or the whole sampled sequence
+/// when it never ended) when they decode: the action grammar holds and the end token follows the 2S ids.
+pub fn candidate_plan(tokenizer: &ActionTokenizer, generated: &[u32]) -> Option<Vec<[f64; 3]>> {
+    let end = tokenizer.vocabulary().end_id;
+    let tail = action_tail(generated, end);
+    if tail.len() == generated.len() || tail.len() != TOKENS_PER_TRAJECTORY {
+        return None;
+    }
+    plan_of(tokenizer, tail).ok()
+}
+
+/// The sub-scores of a decoded plan from one simulation: NAVSIM v1's, and EPDMS (v2, no EC) with `v2`.
+/// Scoring errors (a cache without the agent futures v1 needs) are errors, not zero rewards.
+pub fn driving_scores(cache: &PreparedCache, plan: &[[f64; 3]], v2: Option<V2Options>) -> Result<DrivingScores> {
+    let scoring = |e: drivestack_pdm::PdmError| TrainError::Input(format!("scoring a candidate: {e}"));
+    let states = cache.simulate(plan).map_err(scoring)?;
+    let epdms = v2.map(|opts| cache.score_v2_states(states.clone(), opts).epdms);
+    let v1 = cache.score_v1_states(states).map_err(scoring)?;
+    Ok(DrivingScores { nc: v1.nc, ttc: v1.ttc, dac: v1.dac, pdms: v1.pdms, epdms })
+}
+
+/// The reward of a candidate whose generated ids are `generated` ([`candidate_plan`]), scored alone against its
+/// scene's metric cache.
 pub fn candidate_reward(
     cfg: &RewardConfig,
     tokenizer: &ActionTokenizer,
     cache: &PreparedCache,
     generated: &[u32],
 ) -> Result<CandidateReward> {
-    let vocab = tokenizer.vocabulary();
-    let ended = generated.contains(&vocab.end_id);
-    let tail = action_tail(generated, vocab.end_id);
-    let w = FormatRewardWeights::default();
-    let format_terms = format_reward(vocab, tail, &w);
-    let format = cfg.format_value(&format_terms, &w);
-    let trajectory = if ended { tokenizer.decode(tail).ok() } else { None };
-    let scores = match trajectory {
+    let v2 = matches!(cfg.driving, DrivingTerms::Epdms).then(V2Options::default);
+    let scores = match candidate_plan(tokenizer, generated) {
+        Some(plan) => Some(driving_scores(cache, &plan, v2)?),
         None => None,
-        Some(t) => {
-            let plan: Vec<[f64; 3]> = t.poses.iter().map(|p| [p.x, p.y, p.heading]).collect();
-            let v1 = cache.score_v1(&plan).map_err(|e| TrainError::Input(format!("scoring a candidate: {e}")))?;
-            let epdms = match cfg.driving {
-                DrivingTerms::Epdms => Some(
-                    cache
-                        .score_v2(&plan, V2Options::default())
-                        .map_err(|e| TrainError::Input(format!("scoring a candidate: {e}")))?
-                        .epdms,
-                ),
-                _ => None,
-            };
-            let pdms = matches!(cfg.driving, DrivingTerms::Pdms).then_some(v1.pdms);
-            Some(DrivingScores { nc: v1.nc, ttc: v1.ttc, dac: v1.dac, pdms, epdms })
-        }
     };
+    Ok(reward_of(cfg, tokenizer, generated, scores))
+}
+
+/// The reward of a candidate given its sub-scores (`None`: it does not decode).
+pub fn reward_of(
+    cfg: &RewardConfig,
+    tokenizer: &ActionTokenizer,
+    generated: &[u32],
+    scores: Option<DrivingScores>,
+) -> CandidateReward {
+    let vocab = tokenizer.vocabulary();
+    let w = FormatRewardWeights::default();
+    let format_terms = format_reward(vocab, action_tail(generated, vocab.end_id), &w);
+    let format = cfg.format_value(&format_terms, &w);
     let driving = scores.map_or(0.0, |s| driving_reward(cfg.driving, &s));
-    Ok(CandidateReward {
+    CandidateReward {
         valid: scores.is_some(),
         scores,
         driving,
         format_terms,
         format,
         total: driving + cfg.alpha_fmt * format,
-    })
+    }
 }
 
 /// The rewards of one observation's group, each candidate scored on its own (in parallel): a candidate's reward
@@ -193,7 +208,7 @@ pub fn driving_reward(terms: DrivingTerms, s: &DrivingScores) -> f64 {
         DrivingTerms::Nc => s.nc,
         DrivingTerms::NcTtc => (s.nc + s.ttc) / 2.0,
         DrivingTerms::NcTtcDac => (s.nc + s.ttc + s.dac) / 3.0,
-        DrivingTerms::Pdms => s.pdms.unwrap_or(0.0),
+        DrivingTerms::Pdms => s.pdms,
         DrivingTerms::Epdms => s.epdms.unwrap_or(0.0),
     }
 }
@@ -441,7 +456,7 @@ mod tests {
 
     #[test]
     fn driving_terms_average_the_named_sub_scores() {
-        let s = DrivingScores { nc: 0.5, ttc: 0.0, dac: 1.0, pdms: Some(0.3), epdms: None };
+        let s = DrivingScores { nc: 0.5, ttc: 0.0, dac: 1.0, pdms: 0.3, epdms: None };
         assert_eq!(driving_reward(DrivingTerms::None, &s), 0.0);
         assert_eq!(driving_reward(DrivingTerms::Nc, &s), 0.5);
         assert_eq!(driving_reward(DrivingTerms::NcTtc, &s), 0.25);

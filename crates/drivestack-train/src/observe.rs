@@ -136,6 +136,11 @@ pub fn trajectory_of(tokenizer: &ActionTokenizer, ids: &[u32]) -> Result<Traject
     tokenizer.decode(tail).map_err(|e| TrainError::Input(format!("action tokens {tail:?}: {e}")))
 }
 
+/// The plan of an action tail in the scorer's form (ego-local `[x, y, heading]` per pose), see [`trajectory_of`].
+pub fn plan_of(tokenizer: &ActionTokenizer, ids: &[u32]) -> Result<Vec<[f64; 3]>> {
+    Ok(trajectory_of(tokenizer, ids)?.poses.into_iter().map(<[f64; 3]>::from).collect())
+}
+
 /// The expert's target ids of `scene`: its 2S action ids and the end id (the cross-entropy target), or `None`
 /// when the scene has no full 8-pose future.
 pub fn expert_target(tokenizer: &ActionTokenizer, scene: &Scene) -> Result<Option<Vec<u32>>> {

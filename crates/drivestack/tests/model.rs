@@ -173,4 +173,7 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     assert_eq!(g["sampled_invalid_share"], 0.0, "{g}");
     let bad = drivestack(&["eval", "--checkpoint", r, "--dataset", d, "--k", "2", "--temperature", "0"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("temperature"));
+    // `--k 0` is refused, not read as the greedy plan alone.
+    let zero = drivestack(&["eval", "--checkpoint", r, "--dataset", d, "--k", "0"]);
+    assert!(!zero.status.success() && String::from_utf8_lossy(&zero.stderr).contains("k 0"));
 }

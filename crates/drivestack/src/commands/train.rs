@@ -257,11 +257,19 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         bail!("{}: split `{}` has no scenes", args.dataset.display(), args.split);
     }
     let train = drivestack_pdm::baselines::train_scenes(&ds)?;
-    let n = set.scenes.len() as u64;
+    // `--k 1` alone is the greedy plan; `--k 0` reaches the library's check and is refused there.
+    let candidates = (args.k != 1 || args.sample).then_some(drivestack_train::eval::CandidateOptions {
+        k: args.k,
+        sample_only: args.sample,
+        temperature: args.temperature,
+        grammar: args.grammar,
+        seed: args.sample_seed,
+    });
     let bar = if args.json {
         ProgressBar::hidden()
     } else {
-        crate::commands::score::progress_bar(n * 6, "planning and scoring")
+        let steps = drivestack_train::eval::progress_steps(set.scenes.len(), candidates.is_some());
+        crate::commands::score::progress_bar(steps, "planning and scoring")
     };
     let opts = V2Options { human_filter: !args.no_human_filter };
     let checkpoint =
@@ -272,16 +280,6 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         world_seed: ds.manifest().seed,
         images: Some(ds.dir()),
     };
-    let candidates = (args.k > 1 || args.sample).then_some(drivestack_train::eval::CandidateOptions {
-        k: args.k,
-        sample_only: args.sample,
-        temperature: args.temperature,
-        grammar: args.grammar,
-        seed: args.sample_seed,
-    });
-    if candidates.is_some() {
-        bar.inc_length(n);
-    }
     let report =
         drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, candidates, &|| bar.inc(1))?;
     bar.finish_and_clear();
