@@ -199,38 +199,51 @@ impl Qwen3Vl {
     /// Feeds one new text token per row (`tokens[b]`) through the decoder with the cache; returns the logits
     /// `[B, V]`. Every new token gets position `cache position + rope_delta` on all three axes.
     pub fn decode(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor<2>> {
+        let rows: Vec<Vec<u32>> = tokens.iter().map(|&t| vec![t]).collect();
+        let logits = self.extend(&rows, cache)?;
+        let [b, _, v] = logits.dims();
+        Ok(logits.reshape([b, v]))
+    }
+
+    /// Feeds `T` new text tokens per row (`tokens[b]`, all rows of one length) through the decoder with the
+    /// cache, causally (each new token sees the cache and the new tokens before it); returns the logits
+    /// `[B, T, V]`, row `t` predicting the token after `tokens[b][t]`. Token `t` gets position
+    /// `cache position + t + rope_delta` on all three axes, as `T` calls of [`Qwen3Vl::decode`] would give it: a
+    /// teacher-forced continuation of a prefix in one pass (stage 2's log-probabilities of sampled tails).
+    pub fn extend(&self, tokens: &[Vec<u32>], cache: &mut KvCache) -> Result<Tensor<3>> {
         let device = self.device();
         let b = tokens.len();
         if cache.batch() != b || cache.rope_deltas.len() != b {
             return Err(ModelError::Input(format!("decode of {b} rows on a cache of {} rows", cache.batch())));
         }
+        let t = tokens.first().map_or(0, Vec::len);
+        if t == 0 || tokens.iter().any(|r| r.len() != t) {
+            return Err(ModelError::Input(format!(
+                "extend needs rows of one non-zero length, got {:?}",
+                tokens.iter().map(Vec::len).collect::<Vec<_>>()
+            )));
+        }
         let vocab = self.config.text.vocab_size as u32;
-        if let Some(bad) = tokens.iter().find(|&&x| x >= vocab) {
+        if let Some(bad) = tokens.iter().flatten().find(|&&x| x >= vocab) {
             return Err(ModelError::Input(format!("token id {bad} >= vocab size {vocab}")));
         }
-        let ids: Vec<Vec<u32>> = tokens.iter().map(|&t| vec![t]).collect();
-        let h = self.text.embed(&ids, &device);
-        let pos: Vec<Vec<i64>> = cache.rope_deltas.iter().map(|&dlt| vec![cache.len as i64 + dlt]).collect();
+        let h = self.text.embed(tokens, &device);
+        let past = cache.len;
+        let pos: Vec<Vec<i64>> =
+            cache.rope_deltas.iter().map(|&dlt| (0..t).map(|k| (past + k) as i64 + dlt).collect()).collect();
         let ids3 = vec![pos.clone(), pos.clone(), pos];
         let (cos, sin) = mrope_tables(&self.config.text, &ids3);
         let hd = self.config.text.head_dim;
         if let Some(p) = cache.key_padding.as_mut() {
-            p.iter_mut().for_each(|r| r.push(false));
+            p.iter_mut().for_each(|r| r.extend(std::iter::repeat_n(false, t)));
         }
-        let mask = cache.key_padding.as_ref().filter(|p| p.iter().flatten().any(|&x| x)).map(|p| {
-            let s = p[0].len();
-            let flat: Vec<bool> = p.iter().flatten().copied().collect();
-            Tensor::<4, Bool>::from_data(TensorData::new(flat, [b, 1, 1, s]), &device)
-        });
         let ctx = LayerContext {
-            cos: tensor_from(cos, [b, 1, hd], &device).unsqueeze_dim(1),
-            sin: tensor_from(sin, [b, 1, hd], &device).unsqueeze_dim(1),
-            mask,
+            cos: tensor_from(cos, [b, t, hd], &device).unsqueeze_dim(1),
+            sin: tensor_from(sin, [b, t, hd], &device).unsqueeze_dim(1),
+            mask: causal_mask(b, t, past, cache.key_padding.as_deref(), &device),
         };
         let hidden = self.text.forward(h, &ctx, Some(cache), None, None);
-        let logits = self.text.head(hidden);
-        let v = logits.dims()[2];
-        Ok(logits.reshape([b, v]))
+        Ok(self.text.head(hidden))
     }
 }
 

@@ -1,5 +1,6 @@
-//! The stage-1 run configuration (`sft.toml`): every setting of a run, with the paper's numbers as defaults
-//! where it fixes them (§3.3, §4) and measured defaults for the from-scratch CPU presets.
+//! The run configurations of stage 1 (`sft.toml`) and stage 2 (`rft.toml`): every setting of a run, with the
+//! paper's numbers as defaults where it fixes them (§3.3, §3.4, §4) and measured defaults for the from-scratch
+//! CPU presets.
 
 use serde::{Deserialize, Serialize};
 
@@ -322,6 +323,166 @@ impl SftConfig {
         Ok(())
     }
 }
+
+/// Which parameters stage 2 trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RftTrainable {
+    /// The language-model decoder (its layers, token embedding and head): the projectors into it (camera merger
+    /// and its DeepStack mergers, BEV merger and BEV DeepStack projections, ego embedding) and the encoders
+    /// frozen, as the paper's stage 2 (supplementary S2: "projectors frozen").
+    #[default]
+    Decoder,
+    /// Every parameter.
+    All,
+}
+
+/// Stage 2's data: which scenes sample observations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RftDataConfig {
+    /// The training split.
+    pub split: String,
+    /// Every `stride`-th training scene.
+    pub stride: usize,
+}
+
+impl Default for RftDataConfig {
+    fn default() -> Self {
+        RftDataConfig { split: "train".into(), stride: 1 }
+    }
+}
+
+/// The whole stage-2 configuration (paper §3.4, supplementary "Details of Reinforcement Fine-Tuning").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RftConfig {
+    /// Seed of the observation order and of the sampling streams.
+    pub seed: u64,
+    /// Observations per optimiser step.
+    pub batch: usize,
+    /// K, the sampled candidates per observation (the group of the advantage; the paper's 3).
+    pub group: usize,
+    /// Data-parallel training threads (0: one per core, at most one per observation).
+    pub workers: usize,
+    /// When to stop.
+    pub budget: Budget,
+    /// Learning-rate schedule.
+    pub schedule: Schedule,
+    /// The optimiser.
+    #[serde(default)]
+    pub optim: OptimConfig,
+    /// Sampling temperature of the candidates (the log-probabilities of the ratio and the KL are taken at it).
+    pub temperature: f64,
+    /// Grammar-masked sampling (off, the paper's: the whole vocabulary, so that the format reward means
+    /// something; the log-probabilities then are those of the unmasked softmax).
+    pub grammar: bool,
+    /// ε_c of the clipped surrogate (0.18).
+    pub clip_range: f64,
+    /// β of the k3 KL to the frozen reference (0.02).
+    pub kl_beta: f64,
+    /// ε of the advantage's denominator.
+    pub advantage_eps: f64,
+    /// The reward's terms (Tables S1, S2).
+    #[serde(default)]
+    pub reward: crate::grpo::RewardConfig,
+    /// Which parameters train.
+    #[serde(default)]
+    pub trainable: RftTrainable,
+    /// Checkpoints.
+    #[serde(default)]
+    pub checkpoint: CheckpointConfig,
+    /// Data.
+    #[serde(default)]
+    pub data: RftDataConfig,
+}
+
+impl RftConfig {
+    /// The defaults for an actor of `preset`: the paper's recipe for `paper` (lr 2e-6, constant after a short
+    /// warm-up, one epoch), and for the from-scratch presets the one measured on the CPU (lr and budget: see the
+    /// field docs of the crate's README section on stage 2).
+    pub fn for_preset(preset: &str) -> RftConfig {
+        let paper = preset == "paper";
+        RftConfig {
+            seed: 7,
+            batch: if paper { 1 } else { 4 },
+            group: 3,
+            workers: 0,
+            budget: if paper { Budget::Epochs(1.0) } else { Budget::Minutes(10.0) },
+            schedule: if paper {
+                Schedule { lr: 2e-6, warmup_ratio: 0.03, final_ratio: 1.0 }
+            } else {
+                Schedule { lr: SMALL_RFT_LR, warmup_ratio: 0.03, final_ratio: 1.0 }
+            },
+            // No weight decay: it would pull the policy towards zero, away from the stage-1 solution the KL keeps
+            // it near.
+            optim: OptimConfig { weight_decay: 0.0, ..OptimConfig::default() },
+            temperature: 1.0,
+            grammar: false,
+            clip_range: crate::grpo::CLIP_RANGE,
+            kl_beta: crate::grpo::KL_BETA,
+            advantage_eps: crate::grpo::ADVANTAGE_EPS,
+            reward: crate::grpo::RewardConfig::default(),
+            trainable: RftTrainable::Decoder,
+            checkpoint: CheckpointConfig { every_steps: 50, ..CheckpointConfig::default() },
+            data: RftDataConfig::default(),
+        }
+    }
+
+    /// Checks the settings; the error names the setting and what was expected.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        self.schedule.validate()?;
+        if self.batch == 0 {
+            return Err(TrainError::setting("batch", 0, "at least 1 observation per step"));
+        }
+        if self.group < 2 {
+            return Err(TrainError::setting("group", self.group, "at least 2 candidates (an advantage needs a group)"));
+        }
+        match self.budget {
+            Budget::Steps(0) => return Err(TrainError::setting("budget.steps", 0, "at least 1")),
+            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
+                return Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
+            }
+            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
+                return Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
+            }
+            _ => {}
+        }
+        for (name, v, ok) in [
+            ("temperature", self.temperature, self.temperature > 0.0),
+            ("clip_range", self.clip_range, self.clip_range > 0.0 && self.clip_range < 1.0),
+            ("kl_beta", self.kl_beta, self.kl_beta >= 0.0),
+            ("advantage_eps", self.advantage_eps, self.advantage_eps > 0.0),
+            ("reward.alpha_fmt", self.reward.alpha_fmt, self.reward.alpha_fmt >= 0.0),
+        ] {
+            if !(v.is_finite() && ok) {
+                let want = match name {
+                    "clip_range" => "a value in (0, 1)",
+                    "kl_beta" | "reward.alpha_fmt" => "a finite value >= 0",
+                    _ => "a finite value > 0",
+                };
+                return Err(TrainError::setting(name, v, want));
+            }
+        }
+        if self.checkpoint.every_steps == 0 {
+            return Err(TrainError::setting("checkpoint.every_steps", 0, "at least 1"));
+        }
+        if self.data.stride == 0 {
+            return Err(TrainError::setting("data.stride", 0, "at least 1"));
+        }
+        if !(self.optim.epsilon > 0.0 && self.optim.clip >= 0.0 && self.optim.weight_decay >= 0.0) {
+            return Err(TrainError::Settings {
+                settings: vec!["optim.epsilon", "optim.clip", "optim.weight_decay"],
+                message: "optim.epsilon must be > 0, optim.clip and optim.weight_decay >= 0".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Stage 2's peak learning rate for the from-scratch presets (measured on the `small` preset: see the README's
+/// stage-2 section).
+pub const SMALL_RFT_LR: f64 = 5e-5;
 
 #[cfg(test)]
 mod tests {

@@ -63,13 +63,19 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
     Ok(path.join(CHECKPOINTS_DIR).join(name.trim()))
 }
 
-/// The codebook of the run a checkpoint belongs to (`RUN/codebook`, two levels above `RUN/checkpoints/step-N`).
-fn run_codebook(checkpoint: &Path) -> Result<ActionTokenizer> {
+/// The codebook directory of the run a checkpoint belongs to (`RUN/codebook`, two levels above
+/// `RUN/checkpoints/step-N`, or one inside the checkpoint).
+pub(crate) fn codebook_dir(checkpoint: &Path) -> Result<PathBuf> {
     let candidates = [checkpoint.join(CODEBOOK_DIR), checkpoint.join("../..").join(CODEBOOK_DIR)];
-    let dir = candidates.iter().find(|d| d.is_dir()).ok_or_else(|| {
+    candidates.into_iter().find(|d| d.is_dir()).ok_or_else(|| {
         TrainError::Input(format!("{}: no codebook/ next to the checkpoint or in its run", checkpoint.display()))
-    })?;
-    ActionTokenizer::load(dir).map_err(|e| TrainError::file(dir, e.to_string()))
+    })
+}
+
+/// The codebook of the run a checkpoint belongs to.
+fn run_codebook(checkpoint: &Path) -> Result<ActionTokenizer> {
+    let dir = codebook_dir(checkpoint)?;
+    ActionTokenizer::load(&dir).map_err(|e| TrainError::file(&dir, e.to_string()))
 }
 
 /// Plans computed beforehand (the actor is not `Sync`), by scene token.

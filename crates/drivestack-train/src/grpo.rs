@@ -1,6 +1,6 @@
 //! Stage 2 (paper §3.4, supplementary "Details of Reinforcement Fine-Tuning"): the reward of a sampled
-//! candidate, group-relative advantages and the GRPO objective. Partial: the trainer that samples groups and
-//! steps the optimiser is not here yet; these are its pieces.
+//! candidate, group-relative advantages and the GRPO objective; [`crate::rft`] is the trainer that samples the
+//! groups and steps the optimiser with them.
 //!
 //! - Reward (supplementary eqs. S2–S6): `r_i = r_driving(τ_i) + α_fmt·r_fmt(a_i)` with
 //!   `r_driving = (NC + TTC + DAC)/3` from the NAVSIM v1 sub-scores of the decoded trajectory, and the format
@@ -107,6 +107,10 @@ pub struct DrivingScores {
     pub ttc: f64,
     /// NAVSIM v1 drivable area compliance.
     pub dac: f64,
+    /// NAVSIM v1 ego progress (against the PDM-Closed reference of the scene's cache).
+    pub ep: f64,
+    /// NAVSIM v1 comfort.
+    pub c: f64,
     /// NAVSIM v1 PDMS.
     pub pdms: f64,
     /// NAVSIM v2 EPDMS without EC (computed only when the driving reward needs it).
@@ -148,7 +152,7 @@ pub fn driving_scores(cache: &PreparedCache, plan: &[[f64; 3]], v2: Option<V2Opt
     let states = cache.simulate(plan).map_err(scoring)?;
     let epdms = v2.map(|opts| cache.score_v2_states(states.clone(), opts).epdms);
     let v1 = cache.score_v1_states(states).map_err(scoring)?;
-    Ok(DrivingScores { nc: v1.nc, ttc: v1.ttc, dac: v1.dac, pdms: v1.pdms, epdms })
+    Ok(DrivingScores { nc: v1.nc, ttc: v1.ttc, dac: v1.dac, ep: v1.ep, c: v1.c, pdms: v1.pdms, epdms })
 }
 
 /// The reward of a candidate whose generated ids are `generated` ([`candidate_plan`]), scored alone against its
@@ -456,7 +460,7 @@ mod tests {
 
     #[test]
     fn driving_terms_average_the_named_sub_scores() {
-        let s = DrivingScores { nc: 0.5, ttc: 0.0, dac: 1.0, pdms: 0.3, epdms: None };
+        let s = DrivingScores { nc: 0.5, ttc: 0.0, dac: 1.0, ep: 0.7, c: 1.0, pdms: 0.3, epdms: None };
         assert_eq!(driving_reward(DrivingTerms::None, &s), 0.0);
         assert_eq!(driving_reward(DrivingTerms::Nc, &s), 0.5);
         assert_eq!(driving_reward(DrivingTerms::NcTtc, &s), 0.25);

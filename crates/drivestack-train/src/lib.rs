@@ -1,11 +1,12 @@
 //! DriveStack's training room (ARCHITECTURE §5): the policy's doors (a dataset scene to the actor's
 //! observation, action tokens to a trajectory), stage 1 — supervised fine-tuning with Render-Teacher Alignment
 //! (paper §3.3) — with its losses, schedule, resumable run directories, and the evaluation of a run's
-//! checkpoint on the benchmark; the pieces of stage 2 (GRPO's reward, advantages and objective, §3.4).
+//! checkpoint on the benchmark; stage 2 — GRPO with the scorer as reward against a frozen stage-1 reference
+//! (§3.4) — with its reward, advantages, objective and resumable trainer.
 //!
 //! Stage 1 starts from scratch (`tiny`, `small`) or from a Hugging Face Qwen3-VL checkpoint (`init.vlm`, which
-//! the `paper` preset requires; only a tiny checkpoint has been trained here, on the CPU). Partial: the stage-2
-//! trainer and stage 3 are not here yet.
+//! the `paper` preset requires; only a tiny checkpoint has been trained here, on the CPU). Stage 2 starts from a
+//! stage-1 checkpoint. Partial: stage 3 (the critic) is not here yet.
 
 pub mod bench;
 pub mod config;
@@ -14,11 +15,31 @@ pub mod eval;
 pub mod grpo;
 pub mod losses;
 pub mod observe;
+pub mod rft;
 pub mod run;
 pub mod sample;
 pub mod schedule;
 pub mod sft;
 
-pub use config::{BevSwitch, Budget, InitConfig, MseMode, SftConfig, Trainable};
+pub use config::{BevSwitch, Budget, InitConfig, MseMode, RftConfig, RftTrainable, SftConfig, Trainable};
 pub use error::{Result, TrainError};
+pub use rft::{train_rft, RftData, RftHooks, RftMetrics, RftOutcome};
 pub use sft::{train_sft, SftData, SftHooks, SftOutcome, StepMetrics};
+
+#[cfg(test)]
+pub(crate) mod test_support {
+    use std::collections::BTreeMap;
+
+    use drivestack_scene::{Map, Scene};
+    use drivestack_world::{generate_world, WorldConfig};
+
+    /// 6 scenes of a 2-log world of 9 s (fast in debug builds; 3 steps of 2 samples per epoch, so that a resumed
+    /// run crosses an epoch and reshuffles with the restored RNG) and its maps.
+    pub fn world() -> (Vec<Scene>, BTreeMap<String, Map>) {
+        let cfg = WorldConfig { log_duration_s: 9.0, warmup_s: 2.0, maps: 1, ..WorldConfig::default() };
+        let w = generate_world(&cfg, 5, 2, |_| ()).expect("the small world simulates");
+        let maps = w.maps.iter().map(|m| (m.name.clone(), Map::new(m.clone()))).collect();
+        let scenes = w.logs.iter().flat_map(|l| l.scenes.iter().cloned()).take(6).collect();
+        (scenes, maps)
+    }
+}

@@ -26,6 +26,12 @@ use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use drivestack_model::actor::Actor;
+use drivestack_model::burn::module::Module;
+use drivestack_model::burn::optim::ModuleOptimizer;
+use drivestack_model::burn::store::ModuleRecord;
+use drivestack_model::burn::tensor::Bytes;
+use drivestack_model::tokenizer::TextTokenizer;
 use drivestack_scene::dataset::atomic_write;
 use serde::{Deserialize, Serialize};
 
@@ -251,6 +257,36 @@ impl MetricsLog {
         let line = serde_json::to_string(record).map_err(|e| TrainError::Input(e.to_string()))?;
         writeln!(self.file, "{line}").and_then(|_| self.file.flush()).map_err(|e| TrainError::io(&self.path, e))
     }
+}
+
+/// Writes a training checkpoint's weights into `dir`: the actor in Hugging Face layout with its tokenizer
+/// (`actor/`, what `eval` and the next stage read), its parameters with their ids (`params.bpk`) and the
+/// optimiser state keyed by them (`optimizer.bpk`), each file atomically.
+pub fn write_weights(dir: &Path, actor: &Actor, tok: &TextTokenizer, optim: &ModuleOptimizer) -> Result<()> {
+    actor.valid().save_dir_with(&dir.join(ACTOR_DIR), Some(tok))?;
+    let params =
+        actor.clone().into_record().into_bytes().map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
+    atomic_write(&dir.join("params.bpk"), &params)?;
+    let opt = optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
+    atomic_write(&dir.join("optimizer.bpk"), &opt)?;
+    Ok(())
+}
+
+/// Reads what [`write_weights`] wrote in checkpoint `ck`: `actor` with the stored parameters and `fresh` (an
+/// optimiser of the run's settings) with the stored state. A truncated or foreign file is an error naming it.
+pub fn read_weights(ck: &Path, actor: Actor, fresh: ModuleOptimizer) -> Result<(Actor, ModuleOptimizer)> {
+    let bytes = |path: &Path| -> Result<Bytes> {
+        fs::read(path).map(Bytes::from_bytes_vec).map_err(|e| TrainError::io(path, e))
+    };
+    let params = ck.join("params.bpk");
+    let record = ModuleRecord::from_bytes(bytes(&params)?)
+        .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
+    let actor = actor.try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
+    let opt = ck.join("optimizer.bpk");
+    let optim = fresh
+        .from_bytes(bytes(&opt)?)
+        .map_err(|e| TrainError::file(&opt, format!("not an optimiser record (truncated?): {e:?}")))?;
+    Ok((actor, optim))
 }
 
 /// Whether process `pid` is alive (Linux: `/proc/<pid>`; elsewhere a lock is always taken as live).

@@ -19,8 +19,7 @@ use drivestack_model::actor::{action_cross_entropy, Actor, ActorConfig, ActorReq
 use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::{Module, ModuleVisitor, Param};
 use drivestack_model::burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
-use drivestack_model::burn::store::ModuleRecord;
-use drivestack_model::burn::tensor::{Bytes, Device, Tensor};
+use drivestack_model::burn::tensor::{Device, Tensor};
 use drivestack_model::cpu_device;
 use drivestack_model::tokenizer::TextTokenizer;
 use drivestack_tokenizer::storage::{FitInfo, StoredCodebook};
@@ -30,10 +29,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BevSwitch, Budget, MseMode, SftConfig, Trainable};
+use crate::config::{BevSwitch, Budget, MseMode, OptimConfig, SftConfig, Trainable};
 use crate::error::{Result, TrainError};
 use crate::losses::{attention_kl, camera_attention, masked_mse, rows};
-use crate::run::{read_json, write_json, RunDir, ACTOR_DIR, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR};
+use crate::run::{read_json, read_weights, write_json, write_weights, RunDir, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR};
 use crate::sample::{build_samples, Sample, SceneSource};
 
 /// The data of a stage-1 run.
@@ -318,7 +317,7 @@ fn balanced_order<K: Ord>(strata: &[K], n: usize, rng: &mut ChaCha8Rng) -> Vec<u
 }
 
 /// `items` cut into `n` consecutive chunks whose sizes differ by at most one.
-fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
+pub(crate) fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
     let n = n.clamp(1, items.len().max(1));
     let (base, extra) = (items.len() / n, items.len() % n);
     let mut out = Vec::with_capacity(n);
@@ -423,7 +422,7 @@ fn worker_step(actor: &Actor, cx: &StepContext<'_>, chunk: &[usize]) -> Result<W
 }
 
 /// The global L2 norm of `grads` over `actor`'s parameters.
-fn grad_norm(actor: &Actor, grads: &GradientsParams) -> f64 {
+pub(crate) fn grad_norm(actor: &Actor, grads: &GradientsParams) -> f64 {
     // The squared norms stay on the device; one read per step (not one per parameter tensor).
     struct Norm<'a> {
         grads: &'a GradientsParams,
@@ -476,13 +475,8 @@ fn validate(actor: &Actor, tok: &TextTokenizer, val: &[Sample], step: u64) -> Re
     })
 }
 
-fn bytes_file(path: &Path) -> Result<Bytes> {
-    let v = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    Ok(Bytes::from_bytes_vec(v))
-}
-
-fn optimizer(cfg: &SftConfig) -> ModuleOptimizer {
-    let o = &cfg.optim;
+/// AdamW with the settings of `o` (a stage's optimiser).
+pub(crate) fn optimizer(o: &OptimConfig) -> ModuleOptimizer {
     AdamWConfig::new()
         .with_beta_1(o.beta_1 as f32)
         .with_beta_2(o.beta_2 as f32)
@@ -555,7 +549,7 @@ impl<'c> Trainer<'c> {
             workers,
             device,
             actor,
-            optim: optimizer(cfg),
+            optim: optimizer(&cfg.optim),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ SAMPLER_SALT),
             state: TrainState {
                 format_version: CHECKPOINT_FORMAT_VERSION,
@@ -588,16 +582,9 @@ impl<'c> Trainer<'c> {
         if st.order.iter().any(|&i| i >= self.train.len()) {
             return Err(TrainError::file(ck.join("state.json"), "sample indices beyond the training set"));
         }
-        let params = ck.join("params.bpk");
-        let record = ModuleRecord::from_bytes(bytes_file(&params)?)
-            .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
-        let loaded =
-            self.actor.clone().try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
+        let (loaded, optim) = read_weights(ck, self.actor.clone(), optimizer(&self.cfg.optim))?;
         self.actor = apply_trainable(loaded, self.cfg.init.trainable);
-        let opt = ck.join("optimizer.bpk");
-        self.optim = optimizer(self.cfg)
-            .from_bytes(bytes_file(&opt)?)
-            .map_err(|e| TrainError::file(&opt, format!("not an optimiser record (truncated?): {e:?}")))?;
+        self.optim = optim;
         let pos: u128 = st
             .rng_word_pos
             .parse()
@@ -610,16 +597,7 @@ impl<'c> Trainer<'c> {
     /// Writes the actor (Hugging Face layout and parameter record), the optimiser state and the position into
     /// checkpoint directory `dir`.
     fn write_checkpoint(&self, dir: &Path) -> Result<()> {
-        self.actor.valid().save_dir_with(&dir.join(ACTOR_DIR), Some(&self.tok))?;
-        let params = self
-            .actor
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
-        drivestack_scene::dataset::atomic_write(&dir.join("params.bpk"), &params)?;
-        let opt = self.optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
-        drivestack_scene::dataset::atomic_write(&dir.join("optimizer.bpk"), &opt)?;
+        write_weights(dir, &self.actor, &self.tok, &self.optim)?;
         let mut st = self.state.clone();
         st.rng_word_pos = self.rng.get_word_pos().to_string();
         write_json(&dir.join("state.json"), &st)
@@ -807,17 +785,8 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
 mod tests {
     use super::*;
     use drivestack_scene::Map;
-    use drivestack_world::{generate_world, WorldConfig};
 
-    /// 6 scenes of a 2-log world of 9 s (fast in debug builds; 3 steps of 2 samples per epoch, so that a resumed
-    /// run crosses an epoch and reshuffles with the restored RNG) and its maps.
-    fn world() -> (Vec<drivestack_scene::Scene>, BTreeMap<String, Map>) {
-        let cfg = WorldConfig { log_duration_s: 9.0, warmup_s: 2.0, maps: 1, ..WorldConfig::default() };
-        let w = generate_world(&cfg, 5, 2, |_| ()).expect("the small world simulates");
-        let maps = w.maps.iter().map(|m| (m.name.clone(), Map::new(m.clone()))).collect();
-        let scenes = w.logs.iter().flat_map(|l| l.scenes.iter().cloned()).take(6).collect();
-        (scenes, maps)
-    }
+    use crate::test_support::world;
 
     /// The training data of a test run: `scenes`, no validation, a fitted codebook.
     fn data<'a>(scenes: &'a [drivestack_scene::Scene], maps: &'a BTreeMap<String, Map>) -> SftData<'a> {

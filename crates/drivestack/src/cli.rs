@@ -42,7 +42,8 @@ pub enum Command {
     /// Real NAVSIM data: import OpenScene logs, nuPlan maps and sensor blobs; build metric caches.
     #[command(subcommand)]
     Navsim(crate::commands::navsim::NavsimCommand),
-    /// Train the policy: `train sft` is stage 1 (SFT with Render-Teacher Alignment), resumable.
+    /// Train the policy: `train sft` is stage 1 (SFT with Render-Teacher Alignment), `train rft` stage 2 (GRPO
+    /// from a stage-1 run); both resumable.
     #[cfg(feature = "model")]
     #[command(subcommand)]
     Train(crate::commands::train::TrainCommand),

@@ -176,4 +176,33 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     // `--k 0` is refused, not read as the greedy plan alone.
     let zero = drivestack(&["eval", "--checkpoint", r, "--dataset", d, "--k", "0"]);
     assert!(!zero.status.success() && String::from_utf8_lossy(&zero.stderr).contains("k 0"));
+
+    // Stage 2 from the stage-1 run: one metrics object per step with every logged quantity; eval reads its run.
+    let rft = tmp.path().join("rft");
+    let rr = rft.to_str().unwrap();
+    let stage2 = ["train", "rft", "--init", r, "--dataset", d, "--out", rr, "--steps", "2", "--batch", "2"];
+    let lines = json_lines(&ok(&[&stage2[..], &["--workers", "1", "--json"]].concat()));
+    assert_eq!(lines.len(), 2, "one metrics object per step");
+    for m in &lines {
+        for key in ["reward", "driving", "format"] {
+            assert!(m[key]["mean"].is_number() && m[key]["std"].is_number(), "`{key}`: {m}");
+        }
+        for key in ["nc", "ttc", "dac", "ep", "c", "pdms"] {
+            // Over the decodable candidates: null when none decoded.
+            assert!(m[key].is_null() || m[key]["mean"].is_number(), "`{key}`: {m}");
+        }
+        for key in ["lr", "loss", "zero_advantage_share", "kl", "surrogate", "clip_fraction", "logprob"] {
+            assert!(m[key].is_number(), "`{key}` is not a number: {m}");
+        }
+        for key in ["invalid_share", "tokens", "grad_norm", "observations_per_s", "wall_s"] {
+            assert!(m[key].is_number(), "`{key}` is not a number: {m}");
+        }
+    }
+    assert!(rft.join("codebook").is_dir());
+    let stdout = ok(&["eval", "--checkpoint", rr, "--dataset", d, "--json"]);
+    let e: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(e["scenes"], v["scenes"], "{e}");
+    // A stage-1 directory that is not a run is refused, naming it.
+    let bad = drivestack(&["train", "rft", "--init", d, "--dataset", d, "--out", rr, "--steps", "1"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("checkpoint"));
 }

@@ -680,6 +680,87 @@ impl Actor {
         self.decode_from(prefix.cache.fork(row, n), first, decoding, grammar)
     }
 
+    /// The log-likelihood of each of `tails` (token ids generated after the prompt of row `row` of `prefix`) under
+    /// the distribution [`Actor::decode_candidates_with`] samples from: per token `log_softmax(logits / T)` of
+    /// the whole vocabulary, or with `grammar` of the step's grammar window, summed over the tail's tokens
+    /// (`[n]`, one per tail). One teacher-forced pass: the prefix's cache is forked into `n` rows and the tails,
+    /// right-padded to one length (causal attention keeps the padding out of the real positions), go through the
+    /// decoder together. On an autodiff device the result carries the gradient through the decoder and the
+    /// prefix (stage 2's `log π_θ(a_i | o)`, paper §3.4).
+    pub fn sequence_logprobs(
+        &self,
+        prefix: &ActorPrefix,
+        row: usize,
+        tails: &[Vec<u32>],
+        temperature: f32,
+        grammar: bool,
+    ) -> Result<Tensor<1>> {
+        let b = prefix.cache.batch();
+        if row >= b {
+            return Err(ModelError::Input(format!("row {row} of a {b}-row prefix")));
+        }
+        if !(temperature.is_finite() && temperature > 0.0) {
+            return Err(ModelError::Input(format!("temperature {temperature} must be finite and > 0")));
+        }
+        let n = tails.len();
+        let longest = tails.iter().map(Vec::len).max().unwrap_or(0);
+        if n == 0 || tails.iter().any(Vec::is_empty) {
+            return Err(ModelError::Input("log-probabilities of an empty tail or of no tail".into()));
+        }
+        let limit = TOKENS_PER_TRAJECTORY + usize::from(!grammar);
+        if longest > limit {
+            return Err(ModelError::Input(format!("a tail of {longest} tokens; the action tail has at most {limit}")));
+        }
+        let [_, v] = prefix.logits.dims();
+        let device = self.device();
+        let first = prefix.logits.clone().narrow(0, row, 1).expand([n, v]).reshape([n, 1, v]);
+        let logits = if longest > 1 {
+            let pad = self.config.vocab.end_id;
+            let fed: Vec<Vec<u32>> =
+                tails.iter().map(|t| (0..longest - 1).map(|k| t.get(k).copied().unwrap_or(pad)).collect()).collect();
+            let mut cache = prefix.cache.fork(row, n);
+            Tensor::cat(vec![first, self.vlm.extend(&fed, &mut cache)?], 1)
+        } else {
+            first
+        };
+        let logits = logits.div_scalar(temperature);
+        let gather = |logp: Tensor<3>, ids: Vec<i64>, steps: usize| -> Tensor<2> {
+            let idx = Tensor::<3, burn::tensor::Int>::from_data(TensorData::new(ids, [n, steps, 1]), &device);
+            logp.gather(2, idx).reshape([n, steps])
+        };
+        let picked = if grammar {
+            let g = Grammar::new(self.config.vocab);
+            let mut cols = Vec::with_capacity(longest);
+            for step in 0..longest {
+                let window = match g.allowed_at(step) {
+                    Some(Allowed::Scales(r) | Allowed::Codes(r)) => r,
+                    _ => return Err(ModelError::Input(format!("the action grammar allows nothing at step {step}"))),
+                };
+                let mut ids = Vec::with_capacity(n);
+                for t in tails {
+                    let id = t.get(step).copied().unwrap_or(window.start);
+                    if !window.contains(&id) {
+                        return Err(ModelError::Input(format!(
+                            "id {id} at step {step} is outside the grammar's window {window:?}"
+                        )));
+                    }
+                    ids.push((id - window.start) as i64);
+                }
+                let slice = logits.clone().narrow(1, step, 1).narrow(2, window.start as usize, window.len());
+                cols.push(gather(activation::log_softmax(slice, 2), ids, 1));
+            }
+            Tensor::cat(cols, 1)
+        } else {
+            let ids: Vec<i64> =
+                tails.iter().flat_map(|t| (0..longest).map(move |k| t.get(k).map_or(0, |&x| x as i64))).collect();
+            gather(activation::log_softmax(logits, 2), ids, longest)
+        };
+        let mask: Vec<f32> =
+            tails.iter().flat_map(|t| (0..longest).map(move |k| f32::from(u8::from(k < t.len())))).collect();
+        let mask = Tensor::<2>::from_data(TensorData::new(mask, [n, longest]), &device);
+        Ok((picked * mask).sum_dim(1).reshape([n]))
+    }
+
     fn decode_from(
         &self,
         mut cache: KvCache,

@@ -1,5 +1,5 @@
 //! KV-cache generation: the reference's greedy tokens and per-step logits, shared-prefix continuations equal to
-//! full recomputation, the logits-processor hook.
+//! full recomputation, a multi-token extension equal to token-by-token decoding, the logits-processor hook.
 
 use crate::common::*;
 use drivestack_model::generate::{
@@ -47,6 +47,35 @@ fn shared_prefix_continuations_equal_full_recompute() {
     let mut again: Vec<Sampler> = (0..1).map(|row| Sampler::new(sampling, row)).collect();
     let g2 = continue_prefix(&model, &prefix, &mut again, &cfg, None).expect("again");
     assert_eq!(g2.tokens[0], g.tokens[0]);
+}
+
+#[test]
+fn a_multi_token_extension_equals_token_by_token_decoding() {
+    let r = reference();
+    let model = load();
+    let inputs = reference_inputs(&r);
+    let prefix = prefill(&model, &inputs).expect("prefill");
+    // Two rows of a forked cache, four new tokens each (different per row).
+    let tokens: Vec<Vec<u32>> = vec![vec![5, 17, 200, 3], vec![9, 9, 41, 250]];
+    let mut cache = prefix.cache.fork(0, 2);
+    let all = model.extend(&tokens, &mut cache).expect("extend");
+    assert_eq!(all.dims(), [2, 4, 256]);
+    assert_eq!(cache.len, prefix.cache.len + 4);
+    let got = all.into_data().try_to_vec::<f32>().expect("f32");
+    let mut step = prefix.cache.fork(0, 2);
+    for t in 0..4 {
+        let one = model.decode(&[tokens[0][t], tokens[1][t]], &mut step).expect("decode");
+        let want = one.into_data().try_to_vec::<f32>().expect("f32");
+        for row in 0..2 {
+            let a = &got[(row * 4 + t) * 256..(row * 4 + t + 1) * 256];
+            let b = &want[row * 256..(row + 1) * 256];
+            let err = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            assert!(err < 1e-4, "row {row}, token {t}: max |err| {err:.3e}");
+        }
+    }
+    // Rows of different lengths are refused.
+    let mut c = prefix.cache.fork(0, 2);
+    assert!(model.extend(&[vec![1, 2], vec![3]], &mut c).is_err());
 }
 
 #[test]

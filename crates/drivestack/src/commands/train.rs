@@ -1,5 +1,6 @@
-//! `drivestack train sft` and `drivestack eval`: stage-1 training into a run directory (resumable) and the
-//! evaluation of a run's checkpoint next to the benchmark's baselines. The logic lives in `drivestack-train`.
+//! `drivestack train sft`, `drivestack train rft` and `drivestack eval`: stage-1 and stage-2 training into run
+//! directories (resumable) and the evaluation of a run's checkpoint next to the benchmark's baselines. The logic
+//! lives in `drivestack-train`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,7 +11,9 @@ use drivestack_pdm::evaluate::SceneSet;
 use drivestack_pdm::V2Options;
 use drivestack_scene::dataset::{fnv1a64, Dataset};
 use drivestack_train::sample::SceneSource;
-use drivestack_train::{train_sft, Budget, SftConfig, SftData, SftHooks, StepMetrics};
+use drivestack_train::{
+    train_rft, train_sft, Budget, RftConfig, RftData, RftHooks, RftMetrics, SftConfig, SftData, SftHooks, StepMetrics,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::Measurement;
@@ -21,6 +24,68 @@ pub enum TrainCommand {
     /// Stage 1: supervised fine-tuning with Render-Teacher Alignment (paper §3.3). Re-running the same command
     /// on the same --out resumes from its newest checkpoint.
     Sft(SftArgs),
+    /// Stage 2: reinforcement fine-tuning with GRPO (paper §3.4) from a stage-1 run: K candidates per observation
+    /// sampled from one prefill, each scored alone by the NAVSIM scorer ((NC + TTC + DAC)/3 + 0.2 r_fmt by
+    /// default), group-relative advantages, the clipped surrogate and a k3 KL to the frozen stage-1 policy.
+    /// Re-running the same command on the same --out resumes from its newest checkpoint.
+    Rft(RftArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RftArgs {
+    /// The stage-1 run directory (its newest checkpoint) or a checkpoint directory: the starting policy and the
+    /// frozen reference; its run's codebook is copied into --out.
+    #[arg(long)]
+    pub init: PathBuf,
+    /// The dataset (`drivestack generate` or `navsim import`).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The run directory (created, or resumed when it holds a run).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A TOML file of settings (`RftConfig`; see the run directory's config.toml for every key); flags below
+    /// override it. Without it the defaults of the stage-1 run's preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The training split.
+    #[arg(long)]
+    pub split: Option<String>,
+    /// Wall-clock budget of the optimisation steps over all resumes (set-up excluded).
+    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
+    pub minutes: Option<f64>,
+    /// Number of optimiser steps.
+    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
+    pub steps: Option<u64>,
+    /// Passes over the training observations.
+    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
+    pub epochs: Option<f64>,
+    /// Peak learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Observations per optimiser step.
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Candidates per observation (K, the group).
+    #[arg(long)]
+    pub group: Option<usize>,
+    /// Sampling temperature.
+    #[arg(long)]
+    pub temperature: Option<f64>,
+    /// Sample under the action grammar (default: the whole vocabulary, so the format reward means something).
+    #[arg(long)]
+    pub grammar: bool,
+    /// Data-parallel training threads (0: one per core).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// A checkpoint every this many steps.
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Seed of the observation order and the sampling.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print one JSON object per step instead of a progress bar.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -183,7 +248,141 @@ fn resolve(args: &SftArgs) -> Result<SftConfig> {
 pub fn run(cmd: &TrainCommand) -> Result<ExitCode> {
     match cmd {
         TrainCommand::Sft(a) => sft(a),
+        TrainCommand::Rft(a) => rft(a),
     }
+}
+
+/// The preset of the stage-1 run that `init` (a run or a checkpoint directory) belongs to, from its config.toml
+/// (`small` when it has none, e.g. a bare checkpoint).
+fn init_preset(init: &Path) -> Result<String> {
+    for cfg in [init.join("config.toml"), init.join("../../config.toml")] {
+        if let Ok(text) = std::fs::read_to_string(&cfg) {
+            let v: toml::Value = toml::from_str(&text).with_context(|| format!("{}: not TOML", cfg.display()))?;
+            if let Some(p) = v.get("preset").and_then(|p| p.as_str()) {
+                return Ok(p.to_string());
+            }
+        }
+    }
+    Ok("small".into())
+}
+
+fn resolve_rft(args: &RftArgs) -> Result<RftConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<RftConfig>(&text)
+                .with_context(|| format!("{}: not a stage-2 configuration", p.display()))?
+        }
+        None => RftConfig::for_preset(&init_preset(&args.init)?),
+    };
+    if let Some(s) = &args.split {
+        cfg.data.split = s.clone();
+    }
+    if let Some(m) = args.minutes {
+        cfg.budget = Budget::Minutes(m);
+    }
+    if let Some(n) = args.steps {
+        cfg.budget = Budget::Steps(n);
+    }
+    if let Some(e) = args.epochs {
+        cfg.budget = Budget::Epochs(e);
+    }
+    if let Some(lr) = args.lr {
+        cfg.schedule.lr = lr;
+    }
+    if let Some(b) = args.batch {
+        cfg.batch = b;
+    }
+    if let Some(k) = args.group {
+        cfg.group = k;
+    }
+    if let Some(t) = args.temperature {
+        cfg.temperature = t;
+    }
+    if args.grammar {
+        cfg.grammar = true;
+    }
+    if let Some(w) = args.workers {
+        cfg.workers = w;
+    }
+    if let Some(c) = args.checkpoint_every {
+        cfg.checkpoint.every_steps = c;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Err(e) = cfg.validate() {
+        bail!("{e}");
+    }
+    Ok(cfg)
+}
+
+fn rft(args: &RftArgs) -> Result<ExitCode> {
+    let cfg = resolve_rft(args)?;
+    let ds = Dataset::open(&args.dataset)?;
+    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
+    if train.scenes.is_empty() {
+        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
+    }
+    let data = RftData {
+        train: SceneSource {
+            scenes: &train.scenes,
+            maps: &train.maps,
+            world_seed: ds.manifest().seed,
+            images: Some(ds.dir()),
+        },
+        identity: identity(&args.dataset)?,
+    };
+    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let json = args.json;
+    let on_step = |m: &RftMetrics, progress: f64| {
+        if json {
+            if let Ok(line) = serde_json::to_string(m) {
+                println!("{line}");
+            }
+        } else {
+            bar.set_position((progress.clamp(0.0, 1.0) * 1000.0) as u64);
+            bar.set_message(format!(
+                "step {} reward {:.3} driving {:.3} invalid {:.0} % KL {:.4}",
+                m.step,
+                m.reward.mean,
+                m.driving.mean,
+                100.0 * m.invalid_share,
+                m.kl
+            ));
+        }
+    };
+    let on_status = |s: &str| {
+        if json {
+            eprintln!("{s}");
+        } else {
+            bar.println(s);
+        }
+    };
+    let hooks = RftHooks { on_step: Some(&on_step), on_status: Some(&on_status), stop_after: None };
+    let out = train_rft(&args.out, &args.init, &cfg, &data, &hooks)?;
+    bar.finish_and_clear();
+    if !json {
+        let last = out.last.as_ref();
+        println!(
+            "trained {} steps (resumed from {}) on {} observations; last reward {}; checkpoint {}",
+            out.steps,
+            out.resumed_from,
+            out.observations,
+            last.map_or("-".into(), |m| format!("{:.4}", m.reward.mean)),
+            out.checkpoint.as_ref().map_or("-".into(), |p| p.display().to_string())
+        );
+        println!(
+            "evaluate: drivestack eval --checkpoint {} --dataset {} --k 3 --sample",
+            args.out.display(),
+            args.dataset.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn sft(args: &SftArgs) -> Result<ExitCode> {
