@@ -399,8 +399,8 @@ pub struct RftConfig {
 
 impl RftConfig {
     /// The defaults for an actor of `preset`: the paper's recipe for `paper` (lr 2e-6, constant after a short
-    /// warm-up, one epoch), and for the from-scratch presets the one measured on the CPU (lr and budget: see the
-    /// field docs of the crate's README section on stage 2).
+    /// warm-up, one epoch), and for the from-scratch presets the one measured on the CPU (10 minutes at
+    /// [`SMALL_RFT_LR`]).
     pub fn for_preset(preset: &str) -> RftConfig {
         let paper = preset == "paper";
         RftConfig {
@@ -481,11 +481,12 @@ impl RftConfig {
 }
 
 /// Stage 2's peak learning rate for the from-scratch presets, measured on the `small` preset (16-log world, seed 1,
-/// from a 10-minute stage-1 run, 2-minute trials, `eval --k 3 --sample` on the test split): at 5e-5 the KL to the
-/// reference grows past a nat and extended comfort collapses (EC 0.63 to 0.22) while the policy learns to slow down;
-/// at 1.5e-5 greedy EPDMS rose 0.50 to 0.78 with EC 0.48; 1e-5 trades a little of that speed for a policy that
-/// stays near the reference over a 10-minute run (the README's stage-2 section has the 3-seed result).
-pub const SMALL_RFT_LR: f64 = 1e-5;
+/// from 10-minute stage-1 runs, `eval --k 3 --sample` on the test split; the README's stage-2 section has the
+/// tables): at 5e-5 the KL to the reference passes a nat within 2 minutes and extended comfort collapses (EC 0.63
+/// to 0.22); over 10-minute runs on 3 seeds, 1e-5 raised the sampled driving reward most (0.67 to 0.89) but lost
+/// 0.18 EP and 0.21 EC, while 3e-6 (near the paper's 2e-6 for its 4B model) raised the best-of-3 oracle more (0.70
+/// to 0.83) and kept more of both (EP -0.08, EC -0.09).
+pub const SMALL_RFT_LR: f64 = 3e-6;
 
 #[cfg(test)]
 mod tests {
