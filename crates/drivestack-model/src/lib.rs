@@ -12,6 +12,8 @@
 //!   requested outputs (action logits, hidden states + environment positions, attention maps, camera
 //!   embeddings), the paired real/raster pass, prefill + constrained action decoding, the `tiny` / `small` /
 //!   `paper` presets, Hugging Face checkpoint loading with fresh BEV parts, and `actor::bench::run`.
+//! * [`critic`]: the self-critic's heads (§3.5) over the actor's environment tokens — the score head, the bounded
+//!   refinement head, their losses and the inference gate.
 //!
 //! Training: make the weights on `cpu_device().autodiff()`, call [`actor::Actor::forward`] with targets, take
 //! [`actor::action_cross_entropy`] and step a `burn::optim` optimizer (`AdamConfig::new().init()`).
@@ -22,6 +24,7 @@
 pub mod actor;
 pub mod checkpoint;
 pub mod config;
+pub mod critic;
 pub mod error;
 pub mod generate;
 pub mod inspect;
