@@ -14,6 +14,7 @@ mod actor_scene;
 mod bench_small;
 mod checkpoints;
 mod common;
+mod critic_heads;
 mod generation;
 mod inspect;
 mod parity;
