@@ -75,18 +75,20 @@ struct ActorFile {
     special: SpecialIds,
 }
 
-/// Collects the float parameters outside the Qwen3-VL part under their dotted module paths.
+/// Collects the float parameters under their dotted module paths, except those below the top-level field
+/// `skip` (the actor's Qwen3-VL part, saved in the Hugging Face layout); the critic's checkpoint uses it too.
 #[derive(Default)]
-struct CollectParams {
+pub(crate) struct CollectParams {
+    pub(crate) skip: Option<&'static str>,
     path: Vec<String>,
-    tensors: BTreeMap<String, HostTensor>,
+    pub(crate) tensors: BTreeMap<String, HostTensor>,
     /// Integer or boolean parameters (none exist today): they cannot be stored as f32, so saving refuses them.
-    unsupported: Vec<String>,
+    pub(crate) unsupported: Vec<String>,
 }
 
 impl CollectParams {
     fn outside_vlm(&self) -> bool {
-        self.path.first().map(String::as_str) != Some(VLM_FIELD)
+        self.skip.is_none_or(|skip| self.path.first().map(String::as_str) != Some(skip))
     }
 }
 
@@ -118,19 +120,20 @@ impl ModuleVisitor for CollectParams {
     }
 }
 
-/// Replaces the float parameters outside the Qwen3-VL part with the stored tensors of the same dotted path,
-/// checking each shape; records what is missing, mis-shaped or left over instead of panicking (a mapper cannot
-/// return an error). The Qwen3-VL part comes from the Hugging Face files and is left alone.
-struct RestoreParams<'a> {
-    path: Vec<String>,
-    stored: &'a BTreeMap<String, HostTensor>,
-    used: BTreeSet<String>,
-    errors: Vec<String>,
+/// Replaces the float parameters (except those below the top-level field `skip`: the actor's Qwen3-VL part, which
+/// comes from the Hugging Face files) with the stored tensors of the same dotted path, checking each shape;
+/// records what is missing, mis-shaped or left over instead of panicking (a mapper cannot return an error).
+pub(crate) struct RestoreParams<'a> {
+    pub(crate) skip: Option<&'static str>,
+    pub(crate) path: Vec<String>,
+    pub(crate) stored: &'a BTreeMap<String, HostTensor>,
+    pub(crate) used: BTreeSet<String>,
+    pub(crate) errors: Vec<String>,
 }
 
 impl RestoreParams<'_> {
     fn outside_vlm(&self) -> bool {
-        self.path.first().map(String::as_str) != Some(VLM_FIELD)
+        self.skip.is_none_or(|skip| self.path.first().map(String::as_str) != Some(skip))
     }
 }
 
@@ -192,7 +195,7 @@ fn in_file(path: &Path, e: ModelError) -> ModelError {
     }
 }
 
-fn config_err(path: &Path, message: impl Into<String>) -> ModelError {
+pub(crate) fn config_err(path: &Path, message: impl Into<String>) -> ModelError {
     ModelError::Config { path: path.to_path_buf(), message: message.into() }
 }
 
@@ -221,7 +224,7 @@ fn read_actor_file(path: &Path) -> Result<ActorFile> {
 }
 
 /// Removes `path` if it exists.
-fn remove_if_present(path: &Path) -> Result<()> {
+pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
@@ -233,7 +236,7 @@ impl Actor {
     /// The parameters outside the Qwen3-VL part under their dotted module paths (what
     /// `drivestack_actor.safetensors` holds), in name order.
     pub fn export_actor_tensors(&self) -> Result<BTreeMap<String, HostTensor>> {
-        let mut v = CollectParams::default();
+        let mut v = CollectParams { skip: Some(VLM_FIELD), ..CollectParams::default() };
         self.visit(&mut v);
         if !v.unsupported.is_empty() {
             return Err(ModelError::Input(format!(
@@ -302,8 +305,13 @@ impl Actor {
         let stored = read_safetensors(&tensors_path)?;
         // The fresh parts only give the module structure; every one of their parameters is overwritten below.
         let actor = Actor::with_vlm(vlm, config, file.special, 0)?;
-        let mut restore =
-            RestoreParams { path: Vec::new(), stored: &stored, used: BTreeSet::new(), errors: Vec::new() };
+        let mut restore = RestoreParams {
+            skip: Some(VLM_FIELD),
+            path: Vec::new(),
+            stored: &stored,
+            used: BTreeSet::new(),
+            errors: Vec::new(),
+        };
         let actor = actor.map(&mut restore);
         let mut errors = restore.errors;
         let unknown: Vec<&str> = stored.keys().filter(|k| !restore.used.contains(*k)).map(String::as_str).collect();

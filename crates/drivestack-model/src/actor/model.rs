@@ -578,6 +578,10 @@ pub struct ActorPrefix {
     pub logits: Tensor<2>,
     /// The prompt layout.
     pub layout: PromptLayout,
+    /// The environment tokens `E = H[K_env]` `[B, N_env, D]`: the final-norm hidden states at the camera and BEV
+    /// positions, which the critic reads (paper §3.5) — taken from this pass, not from a second one. `None` when
+    /// the prompt has neither camera nor BEV tokens.
+    pub env: Option<Tensor<3>>,
 }
 
 /// How action tokens are chosen.
@@ -634,9 +638,10 @@ impl Actor {
         let l = p.layout.ids.len();
         let mut cache = KvCache::new(self.config.vlm.text.num_hidden_layers);
         let (hidden, _) = self.decode_prepared(p, &[], l - 1..l, Some(&mut cache));
+        let env = crate::critic::environment_tokens(hidden.clone(), &p.layout.env_positions()).ok();
         let logits = self.vlm.text.head(hidden.narrow(1, l - 1, 1));
         let [b, _, v] = logits.dims();
-        ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone() }
+        ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone(), env }
     }
 
     /// Decodes one 2S-token action tail per row of `prefix` (the prefix is not consumed: its cache is forked,

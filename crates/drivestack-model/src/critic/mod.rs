@@ -10,10 +10,12 @@
 //!   poses and cross-attention to `E_h` ([`attention::RefineBlock`]); the output layer starts at zero, so an
 //!   untrained head returns `τ_0`; trained second-best → best with [`loss::refine_loss`].
 //! * [`gate::choose`]: the inference gate (take the best candidate when its score reaches δ_s, else refine it).
+//! * [`checkpoint`]: a versioned, atomically written critic directory.
 //!
 //! The actor stays frozen while the heads train; they hold no reference to it.
 
 pub mod attention;
+pub mod checkpoint;
 pub mod gate;
 pub mod loss;
 

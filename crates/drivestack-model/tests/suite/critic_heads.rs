@@ -32,6 +32,11 @@ fn the_heads_learn_to_rank_and_refine_on_the_actors_environment_tokens() {
     let env = environment_tokens(out.hidden.expect("hidden"), &out.env_positions).expect("env tokens");
     let d = p.config.vlm.text.hidden_size;
     assert_eq!(env.dims(), [1, out.env_positions.len(), d]);
+    // The prefill that serves decoding returns the same tokens: the critic needs no second pass.
+    let prefix = actor.prefill(tok, &obs).expect("prefill");
+    let (a, b) = (host(prefix.env.expect("environment tokens")), host(env.clone()));
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5), "prefill and forward disagree");
 
     let ad = device.clone().autodiff();
     // The actor's tokens enter as data: the heads train, the actor does not.
