@@ -10,6 +10,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod critic_data;
 pub mod error;
 pub mod eval;
 pub mod grpo;
