@@ -344,9 +344,7 @@ impl CriticData {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Budget, SftConfig};
     use crate::run::CODEBOOK_DIR;
-    use crate::sft::{train_sft, SftData, SftHooks};
     use crate::test_support::world;
 
     #[test]
@@ -354,23 +352,8 @@ mod tests {
         let (scenes, maps) = world();
         let tmp = tempfile::tempdir().expect("temp dir");
         let run = tmp.path().join("s1");
-        let mut c = SftConfig::for_preset("tiny");
-        c.batch = 2;
-        c.workers = 1;
-        c.budget = Budget::Steps(3);
-        c.codebook.scales = 4;
-        c.codebook.codes = 8;
-        c.data.val_split = None;
-        c.checkpoint.every_steps = 1;
-        c.checkpoint.keep_last = 3;
+        crate::test_support::stage1_run(&run, &scenes, &maps, 3);
         let src = SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None };
-        let data = SftData {
-            train: SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None },
-            val: None,
-            identity: "test world".into(),
-            codebook: None,
-        };
-        train_sft(&run, &c, &data, &SftHooks::default()).expect("stage 1 trains");
         let codebook = ActionTokenizer::load(run.join(CODEBOOK_DIR)).expect("codebook");
         assert_eq!(source_checkpoints(&run, 2).expect("lists").len(), 2);
 

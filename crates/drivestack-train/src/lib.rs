@@ -6,11 +6,13 @@
 //!
 //! Stage 1 starts from scratch (`tiny`, `small`) or from a Hugging Face Qwen3-VL checkpoint (`init.vlm`, which
 //! the `paper` preset requires; only a tiny checkpoint has been trained here, on the CPU). Stage 2 starts from a
-//! stage-1 checkpoint. Partial: stage 3 (the critic) is not here yet.
+//! stage-1 checkpoint. Stage 3 — the self-critic (§3.5) — makes its candidate data from the actor's checkpoints
+//! and trains the score and refinement heads (partial: the planner that uses them is not here yet).
 
 pub mod bench;
 pub mod config;
 pub mod critic_data;
+pub mod critic_train;
 pub mod error;
 pub mod eval;
 pub mod grpo;
@@ -23,6 +25,7 @@ pub mod schedule;
 pub mod sft;
 
 pub use config::{BevSwitch, Budget, InitConfig, MseMode, RftConfig, RftTrainable, SftConfig, Trainable};
+pub use critic_train::{train_critic, CriticHooks, CriticMetrics, CriticOutcome, CriticTrainConfig};
 pub use error::{Result, TrainError};
 pub use rft::{train_rft, RftData, RftHooks, RftMetrics, RftOutcome};
 pub use sft::{train_sft, SftData, SftHooks, SftOutcome, StepMetrics};
@@ -42,5 +45,27 @@ pub(crate) mod test_support {
         let maps = w.maps.iter().map(|m| (m.name.clone(), Map::new(m.clone()))).collect();
         let scenes = w.logs.iter().flat_map(|l| l.scenes.iter().cloned()).take(6).collect();
         (scenes, maps)
+    }
+
+    /// A tiny stage-1 run of `steps` steps on `scenes` in `dir` with a checkpoint after every step (the newest 3
+    /// kept): the actor run stage 3 samples candidates from.
+    pub fn stage1_run(dir: &std::path::Path, scenes: &[Scene], maps: &BTreeMap<String, Map>, steps: u64) {
+        use crate::sample::SceneSource;
+        let mut c = crate::SftConfig::for_preset("tiny");
+        c.batch = 2;
+        c.workers = 1;
+        c.budget = crate::Budget::Steps(steps);
+        c.codebook.scales = 4;
+        c.codebook.codes = 8;
+        c.data.val_split = None;
+        c.checkpoint.every_steps = 1;
+        c.checkpoint.keep_last = 3;
+        let data = crate::SftData {
+            train: SceneSource { scenes, maps, world_seed: Some(5), images: None },
+            val: None,
+            identity: "test world".into(),
+            codebook: None,
+        };
+        crate::train_sft(dir, &c, &data, &crate::SftHooks::default()).expect("stage 1 trains");
     }
 }
