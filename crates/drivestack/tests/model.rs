@@ -205,4 +205,22 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     // A stage-1 directory that is not a run is refused, naming it.
     let bad = drivestack(&["train", "rft", "--init", d, "--dataset", d, "--out", rr, "--steps", "1"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("checkpoint"));
+
+    // Stage 3 for the stage-1 run: candidate data kept in the run, one metrics object per step, a critic checkpoint.
+    let critic = tmp.path().join("critic");
+    let cr = critic.to_str().unwrap();
+    let stage3 = ["train", "critic", "--actor", r, "--dataset", d, "--out", cr, "--steps", "2", "--stride", "4"];
+    let lines = json_lines(&ok(&[&stage3[..], &["--min-gap", "0", "--json"]].concat()));
+    assert_eq!(lines.len(), 2, "one metrics object per step");
+    for m in &lines {
+        for key in ["step", "lr", "loss", "score_loss", "refine_loss", "top1", "wall_s"] {
+            assert!(m[key].is_number(), "`{key}` is not a number: {m}");
+        }
+    }
+    assert!(critic.join("candidates/candidates.json").is_file());
+    assert!(critic.join("checkpoints/step-000002/critic/critic.json").is_file());
+    let bad = drivestack(&["train", "critic", "--actor", d, "--dataset", d, "--out", cr, "--steps", "1"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("checkpoint"));
+    let bad = drivestack(&[&stage3[..], &["--min-gap", "2"]].concat());
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("min_gap"));
 }

@@ -1,5 +1,5 @@
-//! `drivestack train sft`, `drivestack train rft` and `drivestack eval`: stage-1 and stage-2 training into run
-//! directories (resumable) and the evaluation of a run's checkpoint next to the benchmark's baselines. The logic
+//! `drivestack train sft`, `drivestack train rft`, `drivestack train critic` and `drivestack eval`: the three
+//! stages' training into run directories (resumable) and the evaluation of a run's checkpoint next to the benchmark's baselines. The logic
 //! lives in `drivestack-train`.
 
 use std::path::{Path, PathBuf};
@@ -12,7 +12,8 @@ use drivestack_pdm::V2Options;
 use drivestack_scene::dataset::{fnv1a64, Dataset};
 use drivestack_train::sample::SceneSource;
 use drivestack_train::{
-    train_rft, train_sft, Budget, RftConfig, RftData, RftHooks, RftMetrics, SftConfig, SftData, SftHooks, StepMetrics,
+    train_critic, train_rft, train_sft, Budget, CriticHooks, CriticMetrics, CriticTrainConfig, RftConfig, RftData,
+    RftHooks, RftMetrics, SftConfig, SftData, SftHooks, StepMetrics,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -29,6 +30,50 @@ pub enum TrainCommand {
     /// default), group-relative advantages, the clipped surrogate and a k3 KL to the frozen stage-1 policy.
     /// Re-running the same command on the same --out resumes from its newest checkpoint.
     Rft(RftArgs),
+    /// Stage 3: the self-critic (paper §3.5) for a stage-1 or stage-2 run: its newest checkpoints plan the
+    /// training scenes (greedy and sampled candidates, each scored by the NAVSIM scorer; observations without a
+    /// clear best-to-worst PDMS gap dropped), then the score head and the bounded refinement head train on the
+    /// actor's environment tokens with the actor frozen. Re-running the same command resumes.
+    Critic(CriticArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CriticArgs {
+    /// The actor's run directory: its newest checkpoint is the actor the critic serves, its newest
+    /// checkpoints sample the candidates.
+    #[arg(long)]
+    pub actor: PathBuf,
+    /// The dataset (`drivestack generate` or `navsim import`).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The run directory (created, or resumed when it holds a run).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A TOML file of settings (`CriticTrainConfig`; see the run directory's config.toml for every key); flags
+    /// below override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Wall-clock budget of the heads' optimisation over all resumes (candidate planning excluded).
+    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
+    pub minutes: Option<f64>,
+    /// Number of optimiser steps.
+    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
+    pub steps: Option<u64>,
+    /// Passes over the kept observations (default 10, the paper's).
+    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
+    pub epochs: Option<f64>,
+    /// Every this many training scenes are planned (default 2).
+    #[arg(long)]
+    pub stride: Option<usize>,
+    /// The smallest best-to-worst PDMS gap of a kept observation (default 0.2).
+    #[arg(long)]
+    pub min_gap: Option<f64>,
+    /// Seed of the heads' initialisation and of the observation order.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print one JSON object per step instead of a progress bar.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -249,7 +294,101 @@ pub fn run(cmd: &TrainCommand) -> Result<ExitCode> {
     match cmd {
         TrainCommand::Sft(a) => sft(a),
         TrainCommand::Rft(a) => rft(a),
+        TrainCommand::Critic(a) => critic(a),
     }
+}
+
+fn resolve_critic(args: &CriticArgs) -> Result<CriticTrainConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<CriticTrainConfig>(&text)
+                .with_context(|| format!("{}: not a stage-3 configuration", p.display()))?
+        }
+        None => CriticTrainConfig::default(),
+    };
+    if let Some(m) = args.minutes {
+        cfg.budget = Budget::Minutes(m);
+    }
+    if let Some(n) = args.steps {
+        cfg.budget = Budget::Steps(n);
+    }
+    if let Some(e) = args.epochs {
+        cfg.budget = Budget::Epochs(e);
+    }
+    if let Some(s) = args.stride {
+        cfg.data.stride = s;
+    }
+    if let Some(g) = args.min_gap {
+        cfg.data.min_gap = g;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Err(e) = cfg.validate() {
+        bail!("{e}");
+    }
+    Ok(cfg)
+}
+
+fn critic(args: &CriticArgs) -> Result<ExitCode> {
+    let cfg = resolve_critic(args)?;
+    let ds = Dataset::open(&args.dataset)?;
+    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
+    if train.scenes.is_empty() {
+        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
+    }
+    let src = SceneSource {
+        scenes: &train.scenes,
+        maps: &train.maps,
+        world_seed: ds.manifest().seed,
+        images: Some(ds.dir()),
+    };
+    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let json = args.json;
+    let on_data = |done: usize, total: usize| {
+        bar.set_position((1000 * done / total.max(1)) as u64);
+        bar.set_message(format!("planning candidates: {done} of {total} observations"));
+    };
+    let on_step = |m: &CriticMetrics, progress: f64| {
+        if json {
+            if let Ok(line) = serde_json::to_string(m) {
+                println!("{line}");
+            }
+        } else {
+            bar.set_position((progress.clamp(0.0, 1.0) * 1000.0) as u64);
+            bar.set_message(format!(
+                "step {} score loss {:.4} refine loss {:.4} top-1 {:.2}",
+                m.step, m.score_loss, m.refine_loss, m.top1
+            ));
+        }
+    };
+    let on_status = |s: &str| {
+        if json {
+            eprintln!("{s}");
+        } else {
+            bar.println(s);
+        }
+    };
+    let hooks =
+        CriticHooks { on_step: Some(&on_step), on_status: Some(&on_status), on_data: Some(&on_data), stop_after: None };
+    let out = train_critic(&args.out, &args.actor, &cfg, &src, &identity(&args.dataset)?, &hooks)?;
+    bar.finish_and_clear();
+    if !json {
+        println!(
+            "trained {} steps (resumed from {}) on {} of {} observations; checkpoint {}",
+            out.steps,
+            out.resumed_from,
+            out.kept,
+            out.planned,
+            out.checkpoint.as_ref().map_or("-".into(), |p| p.display().to_string())
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The preset of the stage-1 run that `init` (a run or a checkpoint directory) belongs to, from its config.toml
