@@ -136,8 +136,37 @@ pub struct EvalReport {
     pub scores: Vec<PlannerScores>,
     /// Their summaries, same order.
     pub summaries: Vec<Summary>,
-    /// With [`CandidateOptions`]: the candidates' scores.
+    /// With [`CandidateOptions`] or a critic: the candidates' scores.
     pub candidates: Option<CandidateReport>,
+    /// With a critic: per scene what the planner did (`critic.csv`).
+    pub choices: Vec<ChoiceRecord>,
+}
+
+/// One scene's record of the critic planner's choice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChoiceRecord {
+    /// The scene token.
+    pub token: String,
+    /// Decodable candidates.
+    pub candidates: usize,
+    /// The chosen candidate (0 is the greedy plan when it decodes).
+    pub chosen: usize,
+    /// Whether the choice was refined.
+    pub refined: bool,
+    /// The predicted scores, in candidate order.
+    pub scores: Vec<f32>,
+}
+
+impl ChoiceRecord {
+    /// The CSV of `records`: one line per scene, the scores `;`-separated.
+    pub fn csv(records: &[ChoiceRecord]) -> String {
+        let mut out = String::from("token,candidates,chosen,refined,scores\n");
+        for r in records {
+            let scores: Vec<String> = r.scores.iter().map(|s| format!("{s:.4}")).collect();
+            out.push_str(&format!("{},{},{},{},{}\n", r.token, r.candidates, r.chosen, r.refined, scores.join(";")));
+        }
+        out
+    }
 }
 
 impl EvalReport {
@@ -156,15 +185,22 @@ impl EvalReport {
         summary_table(&rows)
     }
 
-    /// Writes `eval.csv` (the actor's per-scene sub-scores, navsim's layout) and `eval.txt` (the table) into
-    /// `dir`, atomically.
-    pub fn write(&self, dir: &Path) -> Result<[PathBuf; 2]> {
+    /// Writes `eval.csv` (the planner's per-scene sub-scores, navsim's layout), `eval.txt` (the table) and, with
+    /// a critic, `critic.csv` (per scene the candidates, the choice and whether it was refined) into `dir`,
+    /// atomically.
+    pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
         let csv = dir.join("eval.csv");
         atomic_write(&csv, self.scores[0].to_csv().as_bytes())?;
         let txt = dir.join("eval.txt");
         atomic_write(&txt, self.table().as_bytes())?;
-        Ok([csv, txt])
+        let mut written = vec![csv, txt];
+        if !self.choices.is_empty() {
+            let c = dir.join("critic.csv");
+            atomic_write(&c, ChoiceRecord::csv(&self.choices).as_bytes())?;
+            written.push(c);
+        }
+        Ok(written)
     }
 }
 
@@ -181,13 +217,15 @@ pub struct EvalInputs<'a> {
     pub world_seed: Option<u64>,
     /// The dataset root of stored images (`None`: every image is drawn).
     pub images: Option<&'a Path>,
+    /// The planner's switches, used when the checkpoint is a critic run.
+    pub planner: crate::planner::PlannerConfig,
 }
 
 /// How many times [`evaluate_checkpoint`] calls its `progress` for `scenes` scenes: once per planned scene,
 /// once per metric cache, and once per scene and scored planner (the actor, the oracle with candidates, the
-/// baselines).
-pub fn progress_steps(scenes: usize, with_candidates: bool) -> u64 {
-    let planners = 1 + usize::from(with_candidates) + Baseline::ALL.len();
+/// greedy plan beside a critic's choice, the baselines).
+pub fn progress_steps(scenes: usize, with_candidates: bool, with_critic: bool) -> u64 {
+    let planners = 1 + usize::from(with_candidates || with_critic) + usize::from(with_critic) + Baseline::ALL.len();
     (scenes * (2 + planners)) as u64
 }
 
@@ -210,23 +248,74 @@ pub fn evaluate_checkpoint(
             )));
         }
     }
-    let EvalInputs { set, train, world_seed, images } = *inputs;
-    let ck = resolve_checkpoint(checkpoint)?;
-    let actor_dir = ck.join(ACTOR_DIR);
-    let actor = Actor::load_dir(&actor_dir, &cpu_device())?;
-    let tok = load_tokenizer(&actor_dir)?
-        .ok_or_else(|| TrainError::file(&actor_dir, "no tokenizer.json: the actor cannot write its prompt"))?;
-    let codebook = run_codebook(&ck)?;
+    let EvalInputs { set, train, world_seed, images, planner } = *inputs;
+    // A critic run plans with its critic: K candidates (the greedy plan and K - 1 sampled), scored and gated.
+    let critic = if crate::planner::is_critic_run(checkpoint) {
+        let k = candidates.map_or(planner.k, |c| c.k);
+        Some(crate::planner::CriticPlanner::load(checkpoint, crate::planner::PlannerConfig { k, ..planner })?)
+    } else {
+        None
+    };
+    let candidates = match &critic {
+        Some(p) => Some(CandidateOptions {
+            k: p.config.k,
+            sample_only: false,
+            temperature: p.config.temperature,
+            grammar: p.config.grammar,
+            seed: candidates.map_or(0, |c| c.seed),
+        }),
+        None => candidates,
+    };
+    let owned;
+    let (actor, tok, codebook, ck) = match &critic {
+        Some(p) => (&p.actor, &p.tok, &p.codebook, p.critic_checkpoint.clone()),
+        None => {
+            let ck = resolve_checkpoint(checkpoint)?;
+            let actor_dir = ck.join(ACTOR_DIR);
+            let actor = Actor::load_dir(&actor_dir, &cpu_device())?;
+            let tok = load_tokenizer(&actor_dir)?
+                .ok_or_else(|| TrainError::file(&actor_dir, "no tokenizer.json: the actor cannot write its prompt"))?;
+            owned = (actor, tok, run_codebook(&ck)?);
+            (&owned.0, &owned.1, &owned.2, ck)
+        }
+    };
     let spec = ObservationSpec::of(&actor.config, false);
     let mut renderer = CameraRenderer::default();
-    let mut plans = BTreeMap::new();
+    let (mut plans, mut greedy_plans, mut choices) = (BTreeMap::new(), BTreeMap::new(), Vec::new());
     let end = codebook.vocabulary().end_id;
     let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
     for (i, scene) in set.scenes.iter().enumerate() {
         let map = map_of(set, scene)?;
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
-        let prefix = actor.prefill(&tok, &obs)?;
+        let seed = candidates.map_or(0, |c| c.seed) ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        if let Some(p) = &critic {
+            let missing = || Arc::new(TrainError::Input(format!("scene {}: no candidate decodes", scene.token)));
+            let choice = p.plan(&obs, seed)?;
+            match &choice {
+                Some(c) => {
+                    plans.insert(scene.token.clone(), Ok(c.plan.clone()));
+                    let greedy = if c.greedy_decodes { Ok(c.candidates[0].clone()) } else { Err(missing()) };
+                    greedy_plans.insert(scene.token.clone(), greedy);
+                    sampled.push(c.tokens.clone());
+                    choices.push(ChoiceRecord {
+                        token: scene.token.clone(),
+                        candidates: c.candidates.len(),
+                        chosen: c.choice.index(),
+                        refined: matches!(c.choice, drivestack_model::critic::gate::Choice::Refine { .. }),
+                        scores: c.scores.clone(),
+                    });
+                }
+                None => {
+                    plans.insert(scene.token.clone(), Err(missing()));
+                    greedy_plans.insert(scene.token.clone(), Err(missing()));
+                    sampled.push(Vec::new());
+                }
+            }
+            progress();
+            continue;
+        }
+        let prefix = actor.prefill(tok, &obs)?;
         let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens.into_iter().next().unwrap_or_default();
         if let Some(c) = candidates {
             let mut list = Vec::with_capacity(c.k);
@@ -235,7 +324,6 @@ pub fn evaluate_checkpoint(
             }
             let n = c.k - list.len();
             if n > 0 {
-                let seed = c.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
                 let decoding = ActionDecoding::Sample { temperature: c.temperature, seed };
                 for mut t in actor.decode_candidates_with(&prefix, 0, n, decoding, c.grammar)?.tokens {
                     if c.grammar {
@@ -246,10 +334,15 @@ pub fn evaluate_checkpoint(
             }
             sampled.push(list);
         }
-        plans.insert(scene.token.clone(), plan_of(&codebook, &ids).map_err(Arc::new));
+        plans.insert(scene.token.clone(), plan_of(codebook, &ids).map_err(Arc::new));
         progress();
     }
-    let actor_planner = Precomputed { name: ACTOR_NAME.into(), plans };
+    let name = match &critic {
+        Some(p) => format!("actor + critic (K={})", p.config.k),
+        None => ACTOR_NAME.into(),
+    };
+    let greedy_planner = critic.as_ref().map(|_| Precomputed { name: ACTOR_NAME.into(), plans: greedy_plans });
+    let actor_planner = Precomputed { name, plans };
     let baselines = Baseline::ALL
         .iter()
         .map(|b| b.planner(train, knn))
@@ -257,10 +350,13 @@ pub fn evaluate_checkpoint(
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;
     // One metric cache per scene, for choosing the best candidates and for scoring every planner.
     let caches = metric_caches(set, progress);
-    let best = candidates.map(|c| best_candidates(set, &caches, &codebook, &sampled, c, opts));
+    let best = candidates.map(|c| best_candidates(set, &caches, codebook, &sampled, c, opts));
     let mut planners: Vec<&dyn ScenePlanner> = vec![&actor_planner];
     if let Some((oracle, ..)) = &best {
         planners.push(oracle);
+    }
+    if let Some(g) = &greedy_planner {
+        planners.push(g);
     }
     planners.extend(baselines.iter().map(|b| b.as_ref()));
     let mut scores = evaluate_with_caches(set, &caches, &planners, opts, progress);
@@ -275,7 +371,7 @@ pub fn evaluate_checkpoint(
         }
     });
     let summaries = scores.iter().map(|s| s.summary()).collect();
-    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates })
+    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices })
 }
 
 /// The map of `scene`, which the set must have loaded.

@@ -18,6 +18,7 @@ pub mod eval;
 pub mod grpo;
 pub mod losses;
 pub mod observe;
+pub mod planner;
 pub mod rft;
 pub mod run;
 pub mod sample;

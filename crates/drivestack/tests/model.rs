@@ -219,6 +219,23 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     }
     assert!(critic.join("candidates/candidates.json").is_file());
     assert!(critic.join("checkpoints/step-000002/critic/critic.json").is_file());
+    // eval plans a critic run with its critic: K = 4 by default, the oracle over the same candidates, the
+    // per-scene choices in critic.csv.
+    let ev = tmp.path().join("ev");
+    let stdout = ok(&["eval", "--checkpoint", cr, "--dataset", d, "--json", "--out", ev.to_str().unwrap()]);
+    let c: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(c["k"], 4, "{c}");
+    assert_eq!(c["scenes"], v["scenes"], "{c}");
+    for e in [&c["epdms"], &c["best_of_k"]["epdms"]] {
+        assert!((0.0..=1.0).contains(&e.as_f64().expect("a number")), "{c}");
+    }
+    let choices = std::fs::read_to_string(ev.join("critic.csv")).expect("critic.csv");
+    assert_eq!(choices.lines().count(), 1 + v["scenes"].as_u64().unwrap() as usize, "{choices}");
+    assert!(choices.starts_with("token,candidates,chosen,refined,scores"));
+    let table =
+        ok(&["eval", "--checkpoint", cr, "--dataset", d, "--k", "2", "--no-refine", "--out", ev.to_str().unwrap()]);
+    assert!(table.contains("actor + critic (K=2)") && table.contains("actor (greedy)"), "{table}");
+    assert!(table.contains(", 0 a refined one"), "{table}");
     let bad = drivestack(&["train", "critic", "--actor", d, "--dataset", d, "--out", cr, "--steps", "1"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("checkpoint"));
     let bad = drivestack(&[&stage3[..], &["--min-gap", "2"]].concat());

@@ -217,9 +217,17 @@ pub struct EvalArgs {
     pub json: bool,
     /// Candidates per scene: the greedy plan plus K − 1 sampled ones (all K sampled with --sample). Adds the
     /// best-of-K oracle row (the candidate with the best true EPDMS per scene) and the sampled candidates' mean
-    /// driving reward (NC + TTC + DAC)/3; the summary stays the greedy plan's.
-    #[arg(long, default_value_t = 1)]
-    pub k: usize,
+    /// driving reward (NC + TTC + DAC)/3; the summary stays the greedy plan's. For a critic run (`train critic`)
+    /// the summary is the critic's choice among K grammar-masked candidates (default 4; `--k 1`: the greedy plan,
+    /// scored and maybe refined), with the greedy plan as a row of its own.
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// For a critic run: the gate's threshold δ_s (a best candidate scored below it is refined).
+    #[arg(long, default_value_t = 0.8)]
+    pub delta_s: f32,
+    /// For a critic run: never refine (take the best-scored candidate as it is).
+    #[arg(long)]
+    pub no_refine: bool,
     /// With --k: K sampled candidates and no greedy one.
     #[arg(long)]
     pub sample: bool,
@@ -595,9 +603,13 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         bail!("{}: split `{}` has no scenes", args.dataset.display(), args.split);
     }
     let train = drivestack_pdm::baselines::train_scenes(&ds)?;
+    let checkpoint =
+        if args.best { drivestack_train::eval::best_checkpoint(&args.checkpoint)? } else { args.checkpoint.clone() };
+    let critic = drivestack_train::planner::is_critic_run(&checkpoint);
+    let k = args.k.unwrap_or(if critic { drivestack_train::planner::PlannerConfig::default().k } else { 1 });
     // `--k 1` alone is the greedy plan; `--k 0` reaches the library's check and is refused there.
-    let candidates = (args.k != 1 || args.sample).then_some(drivestack_train::eval::CandidateOptions {
-        k: args.k,
+    let candidates = (k != 1 || args.sample || critic).then_some(drivestack_train::eval::CandidateOptions {
+        k,
         sample_only: args.sample,
         temperature: args.temperature,
         grammar: args.grammar,
@@ -606,23 +618,29 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     let bar = if args.json {
         ProgressBar::hidden()
     } else {
-        let steps = drivestack_train::eval::progress_steps(set.scenes.len(), candidates.is_some());
+        let steps = drivestack_train::eval::progress_steps(set.scenes.len(), candidates.is_some(), critic);
         crate::commands::score::progress_bar(steps, "planning and scoring")
     };
     let opts = V2Options { human_filter: !args.no_human_filter };
-    let checkpoint =
-        if args.best { drivestack_train::eval::best_checkpoint(&args.checkpoint)? } else { args.checkpoint.clone() };
+    let planner = drivestack_train::planner::PlannerConfig {
+        k,
+        refine: !args.no_refine,
+        delta_s: args.delta_s,
+        temperature: args.temperature,
+        ..Default::default()
+    };
     let inputs = drivestack_train::eval::EvalInputs {
         set: &set,
         train: &train,
         world_seed: ds.manifest().seed,
         images: Some(ds.dir()),
+        planner,
     };
     let report =
         drivestack_train::eval::evaluate_checkpoint(&checkpoint, &inputs, args.knn, opts, candidates, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let out = args.out.clone().unwrap_or_else(|| args.checkpoint.clone());
-    let [csv, txt] = report.write(&out)?;
+    let written = report.write(&out)?;
     let s = report.actor();
     if args.json {
         let keys = |s: &drivestack_pdm::evaluate::Summary| {
@@ -654,7 +672,19 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
                 100.0 * c.sampled_invalid_share
             );
         }
-        println!("\n{} scenes of split `{}`; written: {} and {}", s.scenes, args.split, csv.display(), txt.display());
+        if !report.choices.is_empty() {
+            let refined = report.choices.iter().filter(|c| c.refined).count();
+            let greedy = report.choices.iter().filter(|c| c.chosen == 0 && !c.refined).count();
+            println!(
+                "critic: {} scenes took the greedy plan, {} another candidate, {} a refined one (δ_s {})",
+                greedy,
+                report.choices.len() - greedy - refined,
+                refined,
+                args.delta_s
+            );
+        }
+        let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+        println!("\n{} scenes of split `{}`; written: {}", s.scenes, args.split, names.join(", "));
     }
     Ok(ExitCode::SUCCESS)
 }

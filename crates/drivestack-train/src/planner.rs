@@ -1,0 +1,201 @@
+//! The DriveStack-VLA planner with its critic (paper §3.5, Fig. S1): one prefill of the actor, the greedy plan
+//! and K − 1 sampled candidates from that one prefix (its KV cache forked), the score head ranks them, and the
+//! gate takes the best or, when its score is below δ_s, refines it within Δ_max.
+
+use std::path::{Path, PathBuf};
+
+use drivestack_model::actor::checkpoint::load_tokenizer;
+use drivestack_model::actor::{ActionDecoding, Actor, Observation};
+use drivestack_model::burn::tensor::{Tensor, TensorData};
+use drivestack_model::cpu_device;
+use drivestack_model::critic::gate::{choose, Choice};
+use drivestack_model::critic::{Critic, POSE_DIMS};
+use drivestack_model::tokenizer::TextTokenizer;
+use drivestack_tokenizer::ActionTokenizer;
+use serde::{Deserialize, Serialize};
+
+use crate::critic_train::CRITIC_DIR;
+use crate::error::{Result, TrainError};
+use crate::eval::{codebook_dir, resolve_checkpoint};
+use crate::grpo::candidate_plan;
+use crate::run::{ACTOR_DIR, CHECKPOINTS_DIR};
+
+/// The planner's switches.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Candidates: the greedy plan and K − 1 sampled ones (the paper's K = 4).
+    pub k: usize,
+    /// Refine a best candidate scored below δ_s.
+    pub refine: bool,
+    /// δ_s (the paper leaves it open: 0.8, near the PDMS of a good plan on the benchmark).
+    pub delta_s: f32,
+    /// Sampling temperature of the further candidates.
+    pub temperature: f32,
+    /// Grammar-masked sampling (the critic can only score candidates that decode).
+    pub grammar: bool,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig { k: 4, refine: true, delta_s: 0.8, temperature: 1.0, grammar: true }
+    }
+}
+
+/// What the planner did on one observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanChoice {
+    /// The decodable candidates' plans (the greedy one first when it decodes).
+    pub candidates: Vec<Vec<[f64; 3]>>,
+    /// Their generated ids (with the end id), same order.
+    pub tokens: Vec<Vec<u32>>,
+    /// Their predicted scores ŝ.
+    pub scores: Vec<f32>,
+    /// Whether the greedy plan decodes (then it is candidate 0).
+    pub greedy_decodes: bool,
+    /// The gate's choice.
+    pub choice: Choice,
+    /// The plan driven: the chosen candidate, refined when the gate said so.
+    pub plan: Vec<[f64; 3]>,
+}
+
+/// Whether `path` is a critic run (or one of its checkpoints).
+pub fn is_critic_run(path: &Path) -> bool {
+    path.join(CRITIC_DIR).is_dir() || resolve_checkpoint_dir(path).is_some_and(|ck| ck.join(CRITIC_DIR).is_dir())
+}
+
+fn resolve_checkpoint_dir(path: &Path) -> Option<PathBuf> {
+    let name = std::fs::read_to_string(path.join(CHECKPOINTS_DIR).join("latest")).ok()?;
+    Some(path.join(CHECKPOINTS_DIR).join(name.trim()))
+}
+
+/// The actor checkpoint a critic run serves (its `config.toml`'s `actor`).
+pub fn critic_actor(run: &Path) -> Result<PathBuf> {
+    let mut dir = run.to_path_buf();
+    // A checkpoint directory of the run: the run is two levels up.
+    if run.join(CRITIC_DIR).is_dir() {
+        dir = run.join("../..");
+    }
+    let path = dir.join(crate::run::CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+    let v: toml::Value = toml::from_str(&text).map_err(|e| TrainError::file(&path, format!("not TOML: {e}")))?;
+    let actor = v
+        .get("actor")
+        .and_then(|a| a.as_str())
+        .ok_or_else(|| TrainError::file(&path, "actor: missing (the critic run names the actor it serves)"))?;
+    Ok(PathBuf::from(actor))
+}
+
+/// An actor with its critic.
+pub struct CriticPlanner {
+    /// The actor (frozen).
+    pub actor: Actor,
+    /// Its critic.
+    pub critic: Critic,
+    /// The actor's text tokenizer.
+    pub tok: TextTokenizer,
+    /// The run's action codebook.
+    pub codebook: ActionTokenizer,
+    /// The actor checkpoint.
+    pub actor_checkpoint: PathBuf,
+    /// The critic checkpoint.
+    pub critic_checkpoint: PathBuf,
+    /// The switches.
+    pub config: PlannerConfig,
+}
+
+impl CriticPlanner {
+    /// Loads the critic of run (or checkpoint) `path` and the actor it serves.
+    pub fn load(path: &Path, config: PlannerConfig) -> Result<CriticPlanner> {
+        if config.k == 0 || !(config.temperature.is_finite() && config.temperature > 0.0) {
+            return Err(TrainError::Input(format!(
+                "planner: k {} must be at least 1 and the temperature {} finite and > 0",
+                config.k, config.temperature
+            )));
+        }
+        let ck = if path.join(CRITIC_DIR).is_dir() {
+            path.to_path_buf()
+        } else {
+            resolve_checkpoint_dir(path).unwrap_or_default()
+        };
+        let critic_dir = ck.join(CRITIC_DIR);
+        let device = cpu_device();
+        let critic = Critic::load_dir(&critic_dir, &device)?;
+        let actor_ck = resolve_checkpoint(&critic_actor(path)?)?;
+        let actor_dir = actor_ck.join(ACTOR_DIR);
+        let actor = Actor::load_dir(&actor_dir, &device)?;
+        if actor.config.vlm.text.hidden_size != critic.config.d_model {
+            return Err(TrainError::file(&critic_dir, "the critic was trained for an actor of another width"));
+        }
+        let tok = load_tokenizer(&actor_dir)?
+            .ok_or_else(|| TrainError::file(&actor_dir, "no tokenizer.json: the actor cannot write its prompt"))?;
+        let cb = codebook_dir(&actor_ck)?;
+        let codebook = ActionTokenizer::load(&cb).map_err(|e| TrainError::file(&cb, e.to_string()))?;
+        Ok(CriticPlanner { actor, critic, tok, codebook, actor_checkpoint: actor_ck, critic_checkpoint: ck, config })
+    }
+
+    /// Plans `obs`: one prefill, K candidates from its prefix, scored, gated, maybe refined. `seed` seeds the
+    /// sampled candidates. `None` when no candidate decodes.
+    pub fn plan(&self, obs: &Observation, seed: u64) -> Result<Option<PlanChoice>> {
+        let c = self.config;
+        let end = self.codebook.vocabulary().end_id;
+        let prefix = self.actor.prefill(&self.tok, obs)?;
+        let env = prefix
+            .env
+            .clone()
+            .ok_or_else(|| TrainError::Input("the actor's prompt has no camera or BEV tokens".into()))?;
+        let mut all: Vec<Vec<u32>> = Vec::with_capacity(c.k);
+        for t in self.actor.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens {
+            all.push(t.into_iter().chain([end]).collect());
+        }
+        if c.k > 1 {
+            let decoding = ActionDecoding::Sample { temperature: c.temperature, seed };
+            for mut t in self.actor.decode_candidates_with(&prefix, 0, c.k - 1, decoding, c.grammar)?.tokens {
+                if c.grammar {
+                    t.push(end);
+                }
+                all.push(t);
+            }
+        }
+        let (mut candidates, mut tokens, mut greedy_decodes) = (Vec::new(), Vec::new(), false);
+        for (j, ids) in all.into_iter().enumerate() {
+            if let Some(plan) = candidate_plan(&self.codebook, &ids) {
+                greedy_decodes |= j == 0;
+                candidates.push(plan);
+                tokens.push(ids);
+            }
+        }
+        if candidates.is_empty() {
+            return Ok(None);
+        }
+        let device = self.actor.device();
+        let (k, t) = (candidates.len(), candidates[0].len());
+        let flat: Vec<f32> = candidates.iter().flatten().flat_map(|p| p.map(|v| v as f32)).collect();
+        let trajs = Tensor::<4>::from_data(TensorData::new(flat, [1, k, t, POSE_DIMS]), &device);
+        let env_h = self.critic.project(env);
+        let scores: Vec<f32> = self
+            .critic
+            .score(trajs, self.critic.pool(env_h.clone()))
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| TrainError::Input(format!("{e:?}")))?;
+        let choice = choose(&scores, c.delta_s, c.refine).unwrap_or(Choice::Take { index: 0 });
+        let plan = match choice {
+            Choice::Take { index } => candidates[index].clone(),
+            Choice::Refine { index } => {
+                let v: Vec<f32> = candidates[index].iter().flat_map(|p| p.map(|x| x as f32)).collect();
+                let tau0 = Tensor::<3>::from_data(TensorData::new(v, [1, t, POSE_DIMS]), &device);
+                let r: Vec<f32> = self
+                    .critic
+                    .refine(tau0, env_h)
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .map_err(|e| TrainError::Input(format!("{e:?}")))?;
+                r.chunks(POSE_DIMS).map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect()
+            }
+        };
+        Ok(Some(PlanChoice { candidates, tokens, scores, greedy_decodes, choice, plan }))
+    }
+}
