@@ -1,8 +1,8 @@
 //! Evaluation of a run's checkpoint: the actor plans every scene of a split greedily from its observation (the
-//! current frame's sensors, the command and the ego state; never the scene's future or its metric cache), the
-//! plans are scored by the NAVSIM scorer next to the benchmark's baselines (expert, constant velocity,
-//! PDM-Closed, `ego-knn` fitted on the train split), and the table, a per-scene CSV and a JSON summary are
-//! written.
+//! current frame's sensors, the command and the ego state; never the scene's future or its metric cache) — or,
+//! for a critic run, the critic planner chooses among K candidates ([`crate::planner`]) — the plans are scored by
+//! the NAVSIM scorer next to the benchmark's baselines (expert, constant velocity, PDM-Closed, `ego-knn` fitted
+//! on the train split), and the table, a per-scene CSV and a JSON summary are written.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

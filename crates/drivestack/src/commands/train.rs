@@ -667,7 +667,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
                 c.k,
                 if args.sample { "all sampled" } else { "greedy + sampled" },
                 args.temperature,
-                if args.grammar { "grammar-masked" } else { "unconstrained" },
+                if args.grammar || critic { "grammar-masked" } else { "unconstrained" },
                 c.sampled_driving_reward,
                 100.0 * c.sampled_invalid_share
             );
