@@ -110,6 +110,22 @@ pub enum Budget {
     Epochs(f64),
 }
 
+impl Budget {
+    /// Checks the budget; the error names `budget.steps`, `budget.minutes` or `budget.epochs`.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        match *self {
+            Budget::Steps(0) => Err(TrainError::setting("budget.steps", 0, "at least 1")),
+            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
+                Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
+            }
+            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
+                Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// The action codebook's size when the run fits it on its train split.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -271,16 +287,7 @@ impl SftConfig {
         if self.batch == 0 {
             return Err(TrainError::setting("batch", 0, "at least 1 sample per step"));
         }
-        match self.budget {
-            Budget::Steps(0) => return Err(TrainError::setting("budget.steps", 0, "at least 1")),
-            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
-                return Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
-            }
-            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
-                return Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
-            }
-            _ => {}
-        }
+        self.budget.validate()?;
         let l = &self.loss;
         if !l.raster_images && (l.mse != MseMode::Off || l.attn_distill) {
             return Err(TrainError::Settings {
@@ -438,16 +445,7 @@ impl RftConfig {
         if self.group < 2 {
             return Err(TrainError::setting("group", self.group, "at least 2 candidates (an advantage needs a group)"));
         }
-        match self.budget {
-            Budget::Steps(0) => return Err(TrainError::setting("budget.steps", 0, "at least 1")),
-            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
-                return Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
-            }
-            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
-                return Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
-            }
-            _ => {}
-        }
+        self.budget.validate()?;
         for (name, v, ok) in [
             ("temperature", self.temperature, self.temperature > 0.0),
             ("clip_range", self.clip_range, self.clip_range > 0.0 && self.clip_range < 1.0),

@@ -126,16 +126,7 @@ impl CriticTrainConfig {
         if self.batch == 0 {
             return Err(TrainError::setting("batch", 0, "at least 1 observation per step"));
         }
-        match self.budget {
-            Budget::Steps(0) => return Err(TrainError::setting("budget.steps", 0, "at least 1")),
-            Budget::Minutes(m) if !(m.is_finite() && m > 0.0) => {
-                return Err(TrainError::setting("budget.minutes", m, "a finite value > 0"))
-            }
-            Budget::Epochs(e) if !(e.is_finite() && e > 0.0) => {
-                return Err(TrainError::setting("budget.epochs", e, "a finite value > 0"))
-            }
-            _ => {}
-        }
+        self.budget.validate()?;
         for (name, v) in [
             ("rank_weight", self.rank_weight),
             ("rank_temperature", self.rank_temperature),
