@@ -43,7 +43,7 @@ pub enum Command {
     #[command(subcommand)]
     Navsim(crate::commands::navsim::NavsimCommand),
     /// Train the policy: `train sft` is stage 1 (SFT with Render-Teacher Alignment), `train rft` stage 2 (GRPO
-    /// from a stage-1 run); both resumable.
+    /// from a stage-1 run), `train critic` stage 3 (the self-critic's heads); all resumable.
     #[cfg(feature = "model")]
     #[command(subcommand)]
     Train(crate::commands::train::TrainCommand),
@@ -51,6 +51,10 @@ pub enum Command {
     /// sub-score); writes eval.csv and eval.txt.
     #[cfg(feature = "model")]
     Eval(crate::commands::train::EvalArgs),
+    /// Plan one scene with a critic run (`train critic`): its candidates with predicted and true scores, the
+    /// gate's choice and the refined plan, as text or JSON and as a BEV picture.
+    #[cfg(feature = "model")]
+    Plan(crate::commands::plan::PlanArgs),
     /// Run the Qwen3-VL backbone on stored inputs or an image and a prompt (what Hugging Face computes).
     #[cfg(feature = "model")]
     #[command(subcommand)]

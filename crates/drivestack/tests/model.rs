@@ -232,6 +232,25 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     let choices = std::fs::read_to_string(ev.join("critic.csv")).expect("critic.csv");
     assert_eq!(choices.lines().count(), 1 + v["scenes"].as_u64().unwrap() as usize, "{choices}");
     assert!(choices.starts_with("token,candidates,chosen,refined,scores"));
+    // One scene planned and explained: candidates with predicted and true scores, the choice, a picture.
+    let token = choices.lines().nth(1).and_then(|l| l.split(',').next()).expect("a scene token").to_string();
+    let picture = tmp.path().join("plan.png");
+    let pic = picture.to_str().unwrap();
+    let pl = ok(&["plan", "--checkpoint", cr, "--dataset", d, "--scene", &token, "--json", "--picture", pic]);
+    let p: serde_json::Value = serde_json::from_str(pl.trim()).unwrap_or_else(|e| panic!("{e}: {pl}"));
+    let cands = p["candidates"].as_array().expect("candidates");
+    assert!(!cands.is_empty() && cands.len() <= 4, "{p}");
+    assert_eq!(cands[0]["source"], "greedy", "{p}");
+    for c in cands {
+        for key in ["predicted", "pdms", "epdms"] {
+            assert!((0.0..=1.0).contains(&c[key].as_f64().expect("a number")), "`{key}`: {p}");
+        }
+        assert_eq!(c["poses"].as_array().map(Vec::len), Some(8), "{p}");
+    }
+    assert!(p["chosen"].as_u64().expect("chosen") < cands.len() as u64 && p["refined"].is_boolean(), "{p}");
+    assert_eq!(std::fs::read(&picture).expect("the picture")[..4], [0x89, b'P', b'N', b'G']);
+    let bad = drivestack(&["plan", "--checkpoint", cr, "--dataset", d, "--scene", "nope"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("nope"));
     let table =
         ok(&["eval", "--checkpoint", cr, "--dataset", d, "--k", "2", "--no-refine", "--out", ev.to_str().unwrap()]);
     assert!(table.contains("actor + critic (K=2)") && table.contains("actor (greedy)"), "{table}");

@@ -8,6 +8,8 @@ pub mod generate;
 #[cfg(feature = "model")]
 pub mod inspect;
 pub mod navsim;
+#[cfg(feature = "model")]
+pub mod plan;
 pub mod render;
 pub mod render_camera;
 pub mod score;
@@ -39,6 +41,8 @@ pub fn run(command: Command) -> Result<ExitCode> {
         Command::Train(c) => train::run(&c),
         #[cfg(feature = "model")]
         Command::Eval(a) => train::eval(&a),
+        #[cfg(feature = "model")]
+        Command::Plan(a) => plan::run(&a),
         #[cfg(feature = "model")]
         Command::Inspect(c) => inspect::run(&c),
         #[cfg(feature = "model")]

@@ -1,0 +1,122 @@
+//! `drivestack plan`: one scene planned by a critic run — the candidates drawn from one prefill, their predicted
+//! scores ŝ and their true PDMS / EPDMS (scored afterwards against the scene's future, which the planner never
+//! sees), the gate's choice and the refined plan — as text or JSON and as a BEV picture.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use drivestack_model::critic::gate::Choice;
+use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
+use drivestack_raster::{render_scene_bev, save_png, score_color, BevPlotOptions, CameraRenderer, Color};
+use drivestack_scene::dataset::Dataset;
+use drivestack_scene::{Pose2, Trajectory};
+use drivestack_train::grpo::driving_scores;
+use drivestack_train::observe::{observe, weather_of, ImageRoot, ObservationSpec};
+use drivestack_train::planner::{CriticPlanner, PlannerConfig};
+
+use crate::commands::render::load_scene_and_map;
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// A critic run (`drivestack train critic`) or one of its checkpoints.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// The dataset.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The scene token.
+    #[arg(long)]
+    pub scene: String,
+    /// Candidates: the greedy plan and K − 1 sampled ones.
+    #[arg(long, default_value_t = 4)]
+    pub k: usize,
+    /// The gate's threshold δ_s.
+    #[arg(long, default_value_t = 0.8)]
+    pub delta_s: f32,
+    /// Never refine.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Seed of the sampled candidates.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also draw the scene with every candidate (coloured by true PDMS) and the driven plan (blue) into this PNG.
+    #[arg(long)]
+    pub picture: Option<PathBuf>,
+}
+
+fn trajectory(poses: &[[f64; 3]]) -> Trajectory {
+    Trajectory::new(poses.iter().map(|p| Pose2::new(p[0], p[1], p[2])).collect(), 0.5)
+}
+
+pub fn run(args: &PlanArgs) -> Result<ExitCode> {
+    let ds = Dataset::open(&args.dataset)?;
+    let (scene, map) = load_scene_and_map(&ds, &args.scene)?;
+    let cfg = PlannerConfig { k: args.k, refine: !args.no_refine, delta_s: args.delta_s, ..Default::default() };
+    let planner = CriticPlanner::load(&args.checkpoint, cfg)?;
+    let spec = ObservationSpec::of(&planner.actor.config, false);
+    let weather = weather_of(ds.manifest().seed, &scene.log_name);
+    let obs = observe(&scene, &map, &spec, weather, Some(ImageRoot(ds.dir())), &mut CameraRenderer::default())?;
+    let Some(choice) = planner.plan(&obs, args.seed)? else {
+        bail!("scene {}: no candidate of the actor decodes", args.scene);
+    };
+    // The truth, for the reader only: the scene's future scores what the planner proposed.
+    let cache = MetricCache::from_scene(&scene, &map)
+        .and_then(|c| PreparedCache::new(&c))
+        .with_context(|| format!("scene {}: building its metric cache", args.scene))?;
+    let truth = |plan: &[[f64; 3]]| -> Result<(f64, f64)> {
+        let s = driving_scores(&cache, plan, Some(V2Options::default()))?;
+        Ok((s.pdms, s.epdms.unwrap_or(0.0)))
+    };
+    let refined = matches!(choice.choice, Choice::Refine { .. });
+    let mut rows = Vec::new();
+    for (i, (plan, &score)) in choice.candidates.iter().zip(&choice.scores).enumerate() {
+        let (pdms, epdms) = truth(plan)?;
+        let source = if i == 0 && choice.greedy_decodes { "greedy" } else { "sampled" };
+        rows.push((i, source, score, pdms, epdms, plan));
+    }
+    let (pdms, epdms) = truth(&choice.plan)?;
+    if args.json {
+        let candidates: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(i, source, score, pdms, epdms, plan)| {
+                serde_json::json!({"index": i, "source": source, "predicted": score, "pdms": pdms, "epdms": epdms,
+                                   "poses": plan})
+            })
+            .collect();
+        let v = serde_json::json!({
+            "scene": args.scene, "candidates": candidates, "chosen": choice.choice.index(), "refined": refined,
+            "delta_s": args.delta_s, "plan": {"poses": choice.plan, "pdms": pdms, "epdms": epdms},
+        });
+        println!("{v}");
+    } else {
+        println!("scene {} ({} candidates, δ_s {})", args.scene, rows.len(), args.delta_s);
+        println!("{:>5}  {:<8} {:>9} {:>6} {:>6}", "cand", "source", "predicted", "PDMS", "EPDMS");
+        for (i, source, score, p, e, _) in &rows {
+            let mark = if *i == choice.choice.index() { " <- chosen" } else { "" };
+            println!("{i:>5}  {source:<8} {score:>9.3} {p:>6.3} {e:>6.3}{mark}");
+        }
+        println!(
+            "driven: candidate {}{}: PDMS {pdms:.3}, EPDMS {epdms:.3}",
+            choice.choice.index(),
+            if refined { ", refined" } else { "" }
+        );
+    }
+    if let Some(out) = &args.picture {
+        let mut opts = BevPlotOptions::default();
+        for (i, _, score, p, _, plan) in &rows {
+            opts.trajectories.push((format!("cand {i}: s {score:.2}, PDMS {p:.2}"), trajectory(plan), score_color(*p)));
+        }
+        let label = if refined { "driven (refined)" } else { "driven" };
+        opts.trajectories.push((label.into(), trajectory(&choice.plan), Color::rgb(40, 90, 230)));
+        save_png(out, &render_scene_bev(&scene, &map, &opts)).with_context(|| format!("writing {}", out.display()))?;
+        if !args.json {
+            println!("{}", out.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
