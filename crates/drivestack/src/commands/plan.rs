@@ -109,7 +109,7 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     if let Some(out) = &args.picture {
         let mut opts = BevPlotOptions::default();
         for (i, _, score, p, _, plan) in &rows {
-            opts.trajectories.push((format!("cand {i}: s {score:.2}, PDMS {p:.2}"), trajectory(plan), score_color(*p)));
+            opts.trajectories.push((format!("{i}: s {score:.2} p {p:.2}"), trajectory(plan), score_color(*p)));
         }
         let label = if refined { "driven (refined)" } else { "driven" };
         opts.trajectories.push((label.into(), trajectory(&choice.plan), Color::rgb(40, 90, 230)));
