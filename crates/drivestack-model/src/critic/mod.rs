@@ -15,6 +15,7 @@
 //! The actor stays frozen while the heads train; they hold no reference to it.
 
 pub mod attention;
+pub mod bench;
 pub mod checkpoint;
 pub mod gate;
 pub mod loss;

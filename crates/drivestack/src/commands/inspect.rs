@@ -138,3 +138,19 @@ pub fn bench_actor(args: &BenchActorArgs) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// `drivestack bench plan`.
+pub fn bench_plan(args: &BenchActorArgs) -> Result<ExitCode> {
+    if args.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let records = drivestack_model::critic::bench::run(&args.preset, args.runs)
+        .with_context(|| format!("benchmarking the planner at the `{}` preset", args.preset))?;
+    for r in records {
+        Measurement::from_values(&r.name, "ms", &r.samples_ms)
+            .with("preset", args.preset.as_str())
+            .with("threads", rayon::current_num_threads())
+            .print(args.json);
+    }
+    Ok(ExitCode::SUCCESS)
+}

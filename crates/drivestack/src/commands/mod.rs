@@ -50,6 +50,8 @@ pub fn run(command: Command) -> Result<ExitCode> {
         #[cfg(feature = "model")]
         Command::Bench(BenchCommand::Actor(a)) => inspect::bench_actor(&a),
         #[cfg(feature = "model")]
+        Command::Bench(BenchCommand::Plan(a)) => inspect::bench_plan(&a),
+        #[cfg(feature = "model")]
         Command::Bench(BenchCommand::Train(a)) => train::bench(&a),
     }
 }
