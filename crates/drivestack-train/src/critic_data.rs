@@ -213,10 +213,20 @@ pub fn build_critic_data(
     let tok = load_tokenizer(&served_dir)?
         .ok_or_else(|| TrainError::file(&served_dir, "no tokenizer.json: the actor cannot write its prompt"))?;
     let device = cpu_device();
-    let actor = Actor::load_dir(&served_dir, &device)?;
     let sources = source_checkpoints(run, cfg.checkpoints)?;
     let planners: Vec<Actor> =
         sources.iter().map(|s| Actor::load_dir(&s.join(ACTOR_DIR), &device)).collect::<std::result::Result<_, _>>()?;
+    // The served actor is normally the newest source: its prefill then gives the environment tokens too.
+    let same = |a: &Path, b: &Path| std::fs::canonicalize(a).ok() == std::fs::canonicalize(b).ok();
+    let served_source = sources.iter().position(|s| same(s, &served));
+    let separate;
+    let actor = match served_source {
+        Some(k) => &planners[k],
+        None => {
+            separate = Actor::load_dir(&served_dir, &device)?;
+            &separate
+        }
+    };
     let samples = build_samples(src, &actor.config, codebook, false, cfg.stride, (0.2, 2.0))?;
     let by_token: BTreeMap<&str, &drivestack_scene::Scene> = src.scenes.iter().map(|s| (s.token.as_str(), s)).collect();
     let v2 = Some(V2Options::default());
@@ -236,8 +246,12 @@ pub fn build_critic_data(
             sources: Vec::new(),
         };
         let mut seen: Vec<Vec<u32>> = Vec::new();
+        let mut served_env = None;
         for (k, (planner, source)) in planners.iter().zip(&sources).enumerate() {
             let prefix = planner.prefill(&tok, &sample.obs)?;
+            if served_source == Some(k) {
+                served_env = prefix.env.clone();
+            }
             let greedy = planner.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens;
             let decoding = ActionDecoding::Sample { temperature: cfg.temperature as f32, seed: stream(cfg.seed, k, i) };
             let sampled = if cfg.sampled > 0 {
@@ -264,8 +278,11 @@ pub fn build_critic_data(
         if set.pdms.len() < cfg.min_candidates || hi - lo < cfg.min_gap {
             continue;
         }
-        let prefix = actor.prefill(&tok, &sample.obs)?;
-        let e = prefix.env.ok_or_else(|| TrainError::Input("the actor's prompt has no camera or BEV tokens".into()))?;
+        let e = match served_env {
+            Some(e) => Some(e),
+            None => actor.prefill(&tok, &sample.obs)?.env,
+        };
+        let e = e.ok_or_else(|| TrainError::Input("the actor's prompt has no camera or BEV tokens".into()))?;
         let [_, n, d] = e.dims();
         env.push(HostTensor::new(vec![n, d], HostTensor::from_tensor(e).data));
         sets.push(set);

@@ -15,12 +15,10 @@ use std::time::Instant;
 
 use drivestack_model::burn::module::Module;
 use drivestack_model::burn::optim::{GradientsParams, ModuleOptimizer};
-use drivestack_model::burn::store::ModuleRecord;
-use drivestack_model::burn::tensor::{Bytes, Device, Tensor, TensorData};
+use drivestack_model::burn::tensor::{Device, Tensor, TensorData};
 use drivestack_model::cpu_device;
 use drivestack_model::critic::loss::{refine_loss, score_loss, RANK_TEMPERATURE, RANK_WEIGHT};
 use drivestack_model::critic::{Critic, CriticConfig, POSE_DIMS};
-use drivestack_scene::dataset::atomic_write;
 use drivestack_tokenizer::ActionTokenizer;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -31,7 +29,7 @@ use crate::config::{Budget, CheckpointConfig, OptimConfig};
 use crate::critic_data::{build_critic_data, CriticData, CriticDataConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::{codebook_dir, resolve_checkpoint};
-use crate::run::{read_json, write_json, RunDir, CHECKPOINT_FORMAT_VERSION};
+use crate::run::{read_json, read_training_state, write_json, write_training_state, RunDir, CHECKPOINT_FORMAT_VERSION};
 use crate::sample::SceneSource;
 use crate::schedule::Schedule;
 use crate::sft::optimizer;
@@ -345,15 +343,7 @@ pub fn train_critic(
         if st.order.iter().any(|&i| i >= train.len()) {
             return Err(TrainError::file(ck.join("state.json"), "observation indices beyond the candidate data"));
         }
-        let bytes = |p: &Path| std::fs::read(p).map(Bytes::from_bytes_vec).map_err(|e| TrainError::io(p, e));
-        let params = ck.join("params.bpk");
-        let record = ModuleRecord::from_bytes(bytes(&params)?)
-            .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
-        critic = critic.try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
-        let opt = ck.join("optimizer.bpk");
-        optim = optim
-            .from_bytes(bytes(&opt)?)
-            .map_err(|e| TrainError::file(&opt, format!("not an optimiser record (truncated?): {e:?}")))?;
+        (critic, optim) = read_training_state(ck, critic, optim)?;
         let pos: u128 = st
             .rng_word_pos
             .parse()
@@ -372,20 +362,13 @@ pub fn train_critic(
     let save = |critic: &Critic, optim: &ModuleOptimizer, st: &CriticState, rng: &ChaCha8Rng| -> Result<PathBuf> {
         run.write_checkpoint(st.step, cfg.checkpoint.keep_last, cfg.checkpoint.keep_every, |dir| {
             critic.valid().save_dir(&dir.join(CRITIC_DIR))?;
-            let params = critic
-                .clone()
-                .into_record()
-                .into_bytes()
-                .map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
-            atomic_write(&dir.join("params.bpk"), &params)?;
-            let opt = optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
-            atomic_write(&dir.join("optimizer.bpk"), &opt)?;
+            write_training_state(dir, critic, optim)?;
             let mut st = st.clone();
             st.rng_word_pos = rng.get_word_pos().to_string();
             write_json(&dir.join("state.json"), &st)
         })
     };
-    let mut last = None;
+    let (mut last, mut interrupted) = (None, false);
     while progress(&state) < 1.0 {
         let t0 = Instant::now();
         let lr = cfg.schedule.at(progress(&state));
@@ -440,22 +423,17 @@ pub fn train_critic(
         }
         last = Some(m);
         if hooks.stop_after == Some(state.step) {
-            return Ok(CriticOutcome {
-                steps: state.step,
-                resumed_from,
-                last,
-                checkpoint,
-                kept: train.len(),
-                planned: data.planned,
-                interrupted: true,
-            });
+            // As a kill would: nothing more is written.
+            interrupted = true;
+            break;
         }
         if state.step.is_multiple_of(cfg.checkpoint.every_steps) {
             checkpoint = Some(save(&critic, &optim, &state, &rng)?);
         }
     }
     let name = crate::run::checkpoint_name(state.step);
-    if checkpoint.as_ref().and_then(|c| c.file_name()).is_none_or(|n| n.to_string_lossy() != name) {
+    let saved = checkpoint.as_ref().and_then(|c| c.file_name()).is_some_and(|n| n.to_string_lossy() == name);
+    if !interrupted && !saved {
         checkpoint = Some(save(&critic, &optim, &state, &rng)?);
     }
     Ok(CriticOutcome {
@@ -465,7 +443,7 @@ pub fn train_critic(
         checkpoint,
         kept: train.len(),
         planned: data.planned,
-        interrupted: false,
+        interrupted,
     })
 }
 

@@ -49,13 +49,19 @@ pub fn best_checkpoint(run: &Path) -> Result<PathBuf> {
 
 /// A checkpoint to evaluate: a run directory (its newest checkpoint) or a checkpoint directory itself.
 pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
-    if path.join(ACTOR_DIR).is_dir() {
+    resolve_checkpoint_of(path, ACTOR_DIR)
+}
+
+/// A checkpoint holding `content` (`actor`, `critic`): `path` itself when it has that directory, else the newest
+/// checkpoint of the run directory `path`.
+pub fn resolve_checkpoint_of(path: &Path, content: &str) -> Result<PathBuf> {
+    if path.join(content).is_dir() {
         return Ok(path.to_path_buf());
     }
     let latest = path.join(CHECKPOINTS_DIR).join("latest");
     let name = std::fs::read_to_string(&latest).map_err(|e| {
         TrainError::Input(format!(
-            "{}: neither a checkpoint (no {ACTOR_DIR}/) nor a run directory with a checkpoint ({}: {e})",
+            "{}: neither a checkpoint (no {content}/) nor a run directory with a checkpoint ({}: {e})",
             path.display(),
             latest.display()
         ))

@@ -16,9 +16,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::critic_train::CRITIC_DIR;
 use crate::error::{Result, TrainError};
-use crate::eval::{codebook_dir, resolve_checkpoint};
+use crate::eval::{codebook_dir, resolve_checkpoint, resolve_checkpoint_of};
 use crate::grpo::candidate_plan;
-use crate::run::{ACTOR_DIR, CHECKPOINTS_DIR};
+use crate::run::ACTOR_DIR;
 
 /// The planner's switches.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -28,7 +28,8 @@ pub struct PlannerConfig {
     pub k: usize,
     /// Refine a best candidate scored below δ_s.
     pub refine: bool,
-    /// δ_s (the paper leaves it open: 0.8, near the PDMS of a good plan on the benchmark).
+    /// δ_s. The paper leaves it open; of 0.5 and 0.8, 0.8 gave the higher mean held-out EPDMS on world 1's three
+    /// seeds (0.717 against 0.714: within the spread; see the README's stage-3 section).
     pub delta_s: f32,
     /// Sampling temperature of the further candidates.
     pub temperature: f32,
@@ -61,12 +62,7 @@ pub struct PlanChoice {
 
 /// Whether `path` is a critic run (or one of its checkpoints).
 pub fn is_critic_run(path: &Path) -> bool {
-    path.join(CRITIC_DIR).is_dir() || resolve_checkpoint_dir(path).is_some_and(|ck| ck.join(CRITIC_DIR).is_dir())
-}
-
-fn resolve_checkpoint_dir(path: &Path) -> Option<PathBuf> {
-    let name = std::fs::read_to_string(path.join(CHECKPOINTS_DIR).join("latest")).ok()?;
-    Some(path.join(CHECKPOINTS_DIR).join(name.trim()))
+    resolve_checkpoint_of(path, CRITIC_DIR).is_ok_and(|ck| ck.join(CRITIC_DIR).is_dir())
 }
 
 /// The actor checkpoint a critic run serves (its `config.toml`'s `actor`).
@@ -113,11 +109,7 @@ impl CriticPlanner {
                 config.k, config.temperature
             )));
         }
-        let ck = if path.join(CRITIC_DIR).is_dir() {
-            path.to_path_buf()
-        } else {
-            resolve_checkpoint_dir(path).unwrap_or_default()
-        };
+        let ck = resolve_checkpoint_of(path, CRITIC_DIR)?;
         let critic_dir = ck.join(CRITIC_DIR);
         let device = cpu_device();
         let critic = Critic::load_dir(&critic_dir, &device)?;

@@ -264,29 +264,40 @@ impl MetricsLog {
 /// optimiser state keyed by them (`optimizer.bpk`), each file atomically.
 pub fn write_weights(dir: &Path, actor: &Actor, tok: &TextTokenizer, optim: &ModuleOptimizer) -> Result<()> {
     actor.valid().save_dir_with(&dir.join(ACTOR_DIR), Some(tok))?;
+    write_training_state(dir, actor, optim)
+}
+
+/// Reads what [`write_weights`] wrote in checkpoint `ck`: `actor` with the stored parameters and `fresh` (an
+/// optimiser of the run's settings) with the stored state. A truncated or foreign file is an error naming it.
+pub fn read_weights(ck: &Path, actor: Actor, fresh: ModuleOptimizer) -> Result<(Actor, ModuleOptimizer)> {
+    read_training_state(ck, actor, fresh)
+}
+
+/// Writes what a resume needs of any trained module into checkpoint `dir`: its parameters with their ids
+/// (`params.bpk`) and the optimiser state keyed by them (`optimizer.bpk`), each file atomically.
+pub fn write_training_state<M: Module>(dir: &Path, module: &M, optim: &ModuleOptimizer) -> Result<()> {
     let params =
-        actor.clone().into_record().into_bytes().map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
+        module.clone().into_record().into_bytes().map_err(|e| TrainError::Input(format!("parameter record: {e:?}")))?;
     atomic_write(&dir.join("params.bpk"), &params)?;
     let opt = optim.into_bytes().map_err(|e| TrainError::Input(format!("optimiser record: {e:?}")))?;
     atomic_write(&dir.join("optimizer.bpk"), &opt)?;
     Ok(())
 }
 
-/// Reads what [`write_weights`] wrote in checkpoint `ck`: `actor` with the stored parameters and `fresh` (an
-/// optimiser of the run's settings) with the stored state. A truncated or foreign file is an error naming it.
-pub fn read_weights(ck: &Path, actor: Actor, fresh: ModuleOptimizer) -> Result<(Actor, ModuleOptimizer)> {
+/// Reads what [`write_training_state`] wrote in checkpoint `ck` into `module` and `fresh`.
+pub fn read_training_state<M: Module>(ck: &Path, module: M, fresh: ModuleOptimizer) -> Result<(M, ModuleOptimizer)> {
     let bytes = |path: &Path| -> Result<Bytes> {
         fs::read(path).map(Bytes::from_bytes_vec).map_err(|e| TrainError::io(path, e))
     };
     let params = ck.join("params.bpk");
     let record = ModuleRecord::from_bytes(bytes(&params)?)
         .map_err(|e| TrainError::file(&params, format!("not a parameter record (truncated?): {e:?}")))?;
-    let actor = actor.try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
+    let module = module.try_load_record(record).map_err(|e| TrainError::file(&params, format!("{e:?}")))?;
     let opt = ck.join("optimizer.bpk");
     let optim = fresh
         .from_bytes(bytes(&opt)?)
         .map_err(|e| TrainError::file(&opt, format!("not an optimiser record (truncated?): {e:?}")))?;
-    Ok((actor, optim))
+    Ok((module, optim))
 }
 
 /// Whether process `pid` is alive (Linux: `/proc/<pid>`; elsewhere a lock is always taken as live).

@@ -48,7 +48,8 @@ pub fn synthetic_observation(config: &ActorConfig, seed: u64, paired: bool) -> O
     }
 }
 
-fn time<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
+/// `f`'s result and its wall time in milliseconds.
+pub(crate) fn time<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
     let t = Instant::now();
     let out = f()?;
     Ok((out, t.elapsed().as_secs_f64() * 1e3))

@@ -3,24 +3,16 @@
 //! only, from the shared prefix), scoring the K = 4 candidates, one refinement, and the whole K = 4 plan. Weights
 //! are seeded random (latency does not depend on them).
 
-use std::time::Instant;
-
 use burn::tensor::{Tensor, TensorData};
 
 use super::{Critic, CriticConfig, POSE_DIMS};
-use crate::actor::bench::{synthetic_observation, BenchRecord};
+use crate::actor::bench::{synthetic_observation, time, BenchRecord};
 use crate::actor::presets::preset;
 use crate::actor::{ActionDecoding, Actor, ActorRequest};
 use crate::error::{ModelError, Result};
 
 /// Candidates of the whole-plan measurement (the paper's K = 4).
 pub const BENCH_K: usize = 4;
-
-fn time<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
-    let t = Instant::now();
-    let out = f()?;
-    Ok((out, t.elapsed().as_secs_f64() * 1e3))
-}
 
 /// Runs the bench at `preset_name` for `runs` timed runs after one warm-up, on the CPU device.
 pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {

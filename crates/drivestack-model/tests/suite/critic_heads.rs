@@ -5,7 +5,6 @@
 use drivestack_model::actor::bench::synthetic_observation;
 use drivestack_model::actor::presets::preset;
 use drivestack_model::actor::{Actor, ActorRequest};
-use drivestack_model::burn::module::Module;
 use drivestack_model::burn::optim::{AdamConfig, GradientsParams};
 use drivestack_model::burn::tensor::{Tensor, TensorData};
 use drivestack_model::cpu_device;
@@ -84,5 +83,4 @@ fn the_heads_learn_to_rank_and_refine_on_the_actors_environment_tokens() {
         let dx = r[i] - t0[i];
         assert!(dx > 0.0 && dx <= 3.0 + 1e-4, "pose {}: moved {dx} m towards {} m", i / 3, b[i] - t0[i]);
     }
-    assert!(critic.num_params() > 0);
 }

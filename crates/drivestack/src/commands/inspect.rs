@@ -124,28 +124,26 @@ pub fn bench_model(args: &BenchModelArgs) -> Result<ExitCode> {
 /// `bench actor`: one-sample latency of the DriveStack-VLA actor broken down as the paper's Fig. S1 (BEV encoder,
 /// vision encoder, prefill, one action token, first candidate, further candidate from the shared prefix).
 pub fn bench_actor(args: &BenchActorArgs) -> Result<ExitCode> {
-    if args.runs == 0 {
-        bail!("--runs must be at least 1");
-    }
-    let records = drivestack_model::actor::bench::run(&args.preset, args.runs)
-        .with_context(|| format!("benchmarking the `{}` actor preset", args.preset))?;
-    for r in records {
-        // The library returns every timed run: median, min and max come from those samples.
-        Measurement::from_values(&r.name, "ms", &r.samples_ms)
-            .with("preset", args.preset.as_str())
-            .with("threads", rayon::current_num_threads())
-            .print(args.json);
-    }
-    Ok(ExitCode::SUCCESS)
+    print_latencies(args, "the actor", drivestack_model::actor::bench::run)
 }
 
-/// `drivestack bench plan`.
+/// `bench plan`: the planner with its critic (first candidate, a further one, scoring, refinement, K = 4 plan).
 pub fn bench_plan(args: &BenchActorArgs) -> Result<ExitCode> {
+    print_latencies(args, "the planner", drivestack_model::critic::bench::run)
+}
+
+/// Runs a latency bench of the model room at `args.preset` and prints each measurement (median, min and max
+/// of the timed runs the library returns).
+fn print_latencies(
+    args: &BenchActorArgs,
+    what: &str,
+    bench: fn(&str, usize) -> drivestack_model::Result<Vec<drivestack_model::actor::bench::BenchRecord>>,
+) -> Result<ExitCode> {
     if args.runs == 0 {
         bail!("--runs must be at least 1");
     }
-    let records = drivestack_model::critic::bench::run(&args.preset, args.runs)
-        .with_context(|| format!("benchmarking the planner at the `{}` preset", args.preset))?;
+    let records = bench(&args.preset, args.runs)
+        .with_context(|| format!("benchmarking {what} at the `{}` preset", args.preset))?;
     for r in records {
         Measurement::from_values(&r.name, "ms", &r.samples_ms)
             .with("preset", args.preset.as_str())
