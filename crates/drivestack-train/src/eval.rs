@@ -85,9 +85,9 @@ fn run_codebook(checkpoint: &Path) -> Result<ActionTokenizer> {
 }
 
 /// Plans computed beforehand (the actor is not `Sync`), by scene token.
-struct Precomputed {
-    name: String,
-    plans: BTreeMap<String, std::result::Result<Vec<[f64; 3]>, Arc<TrainError>>>,
+pub(crate) struct Precomputed {
+    pub(crate) name: String,
+    pub(crate) plans: BTreeMap<String, std::result::Result<Vec<[f64; 3]>, Arc<TrainError>>>,
 }
 
 impl ScenePlanner for Precomputed {
@@ -381,7 +381,7 @@ pub fn evaluate_checkpoint(
 }
 
 /// The map of `scene`, which the set must have loaded.
-fn map_of<'a>(set: &'a SceneSet, scene: &Scene) -> Result<&'a drivestack_scene::Map> {
+pub(crate) fn map_of<'a>(set: &'a SceneSet, scene: &Scene) -> Result<&'a drivestack_scene::Map> {
     set.maps
         .get(&scene.map_name)
         .ok_or_else(|| TrainError::Input(format!("scene {}: map `{}` is not loaded", scene.token, scene.map_name)))
@@ -391,7 +391,7 @@ fn map_of<'a>(set: &'a SceneSet, scene: &Scene) -> Result<&'a drivestack_scene::
 /// best one by one-frame EPDMS becomes the oracle planner's plan (a scene without a cache or a decodable
 /// candidate is its unscored row), and the sampled ones give the mean driving reward (NC + TTC + DAC)/3 and the
 /// share that does not decode. Returns the oracle, K, the reward and the share.
-fn best_candidates(
+pub(crate) fn best_candidates(
     set: &SceneSet,
     caches: &[std::result::Result<MetricCache, PdmError>],
     codebook: &ActionTokenizer,

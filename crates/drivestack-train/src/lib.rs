@@ -7,7 +7,8 @@
 //! Stage 1 starts from scratch (`tiny`, `small`) or from a Hugging Face Qwen3-VL checkpoint (`init.vlm`, which
 //! the `paper` preset requires; only a tiny checkpoint has been trained here, on the CPU). Stage 2 starts from a
 //! stage-1 checkpoint. Stage 3 — the self-critic (§3.5) — makes its candidate data from the actor's checkpoints
-//! and trains the score and refinement heads (partial: the planner that uses them is not here yet).
+//! and trains the score and refinement heads; its planner ranks, gates and refines K candidates of one prefill,
+//! and the Fig. S1 sweep measures it over K.
 
 pub mod bench;
 pub mod config;
@@ -24,6 +25,7 @@ pub mod run;
 pub mod sample;
 pub mod schedule;
 pub mod sft;
+pub mod sweep;
 
 pub use config::{BevSwitch, Budget, InitConfig, MseMode, RftConfig, RftTrainable, SftConfig, Trainable};
 pub use critic_train::{train_critic, CriticHooks, CriticMetrics, CriticOutcome, CriticTrainConfig};

@@ -230,9 +230,10 @@ pub enum BenchCommand {
     Actor(crate::commands::inspect::BenchActorArgs),
     /// Planner latency with the critic, as Fig. S1: `plan_first_candidate` (encoders, prefill, greedy tail),
     /// `plan_further_candidate` (one sampled tail from the shared prefix), `plan_score` (the K = 4 candidates),
-    /// `plan_refine` (one refinement), `plan_total_k4` (ms), seeded random weights.
+    /// `plan_refine` (one refinement), `plan_total_k4` (ms): seeded random weights at `--preset`, or a critic
+    /// run's heads and actor with `--checkpoint`.
     #[cfg(feature = "model")]
-    Plan(crate::commands::inspect::BenchActorArgs),
+    Plan(crate::commands::inspect::BenchPlanArgs),
     /// Stage-1 training speed: `train_step_<preset>` (ms per optimiser step of the preset's default batch:
     /// forward, backward and AdamW with every L_SFT term) and `train_samples_per_s_<preset>`.
     #[cfg(feature = "model")]

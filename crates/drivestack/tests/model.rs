@@ -255,6 +255,36 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
         ok(&["eval", "--checkpoint", cr, "--dataset", d, "--k", "2", "--no-refine", "--out", ev.to_str().unwrap()]);
     assert!(table.contains("actor + critic (K=2)") && table.contains("actor (greedy)"), "{table}");
     assert!(table.contains(", 0 a refined one"), "{table}");
+    // The Fig. S1 sweep: K = 1, 2 with refinement off and on, the oracle per K and the baselines.
+    let sw = tmp.path().join("sweep");
+    let stdout =
+        ok(&["eval", "--checkpoint", cr, "--dataset", d, "--sweep-k", "2", "--json", "--out", sw.to_str().unwrap()]);
+    let s: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    let rows = s["sweep"].as_array().expect("rows");
+    let settings: Vec<(u64, bool)> =
+        rows.iter().map(|r| (r["k"].as_u64().unwrap(), r["refine"].as_bool().unwrap())).collect();
+    assert_eq!(settings, [(1, false), (1, true), (2, false), (2, true)], "{s}");
+    for r in rows {
+        for key in ["epdms", "oracle_epdms", "refined_share"] {
+            assert!((0.0..=1.0).contains(&r[key].as_f64().expect("a number")), "`{key}`: {s}");
+        }
+        assert!(r["latency_ms"].as_f64().expect("latency") > 0.0, "{s}");
+    }
+    // Without refinement nothing is refined; K = 1's oracle is its one candidate, the greedy plan.
+    assert!(rows.iter().filter(|r| r["refine"] == false).all(|r| r["refined_share"] == 0.0), "{s}");
+    assert_eq!(rows[0]["epdms"], rows[0]["oracle_epdms"], "{s}");
+    assert_eq!(s["baselines"].as_object().map(|b| b.len()), Some(4), "{s}");
+    let csv = std::fs::read_to_string(sw.join("sweep.csv")).expect("sweep.csv");
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    let bad = drivestack(&["eval", "--checkpoint", r, "--dataset", d, "--sweep-k"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("critic run"));
+    // bench plan times the critic run's heads and actor.
+    let bench = json_lines(&ok(&["bench", "plan", "--checkpoint", cr, "--runs", "1", "--json"]));
+    let names: Vec<&str> = bench.iter().map(|m| m["bench"].as_str().expect("a name")).collect();
+    assert_eq!(names, ["plan_first_candidate", "plan_further_candidate", "plan_score", "plan_refine", "plan_total_k4"]);
+    assert!(bench.iter().all(|m| m["checkpoint"].as_str().is_some_and(|c| c.contains("step-000002"))), "{bench:?}");
+    let bad = drivestack(&["bench", "plan", "--checkpoint", r, "--runs", "1"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("not a critic run"));
     let bad = drivestack(&["train", "critic", "--actor", d, "--dataset", d, "--out", cr, "--steps", "1"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("checkpoint"));
     let bad = drivestack(&[&stage3[..], &["--min-gap", "2"]].concat());

@@ -6,7 +6,7 @@
 //! * [`prompt`]: the sequence layout, the ego-state encodings and the from-scratch tokenizer.
 //! * [`model`]: the [`Actor`], its forward pass with requested outputs, prefill and action decoding.
 //! * [`config`], [`presets`]: configuration and the `tiny` / `small` / `paper` presets.
-//! * [`bench`]: the Fig. S1 latency breakdown.
+//! * [`bench`]: the Fig. S1 latency breakdown; [`passes`]: per-thread counts of encoder, prefill and decode passes.
 //!
 //! Partial, relative to BEVFormer and the paper:
 //! * no CAN-bus MLP on the BEV queries (ego motion enters through the previous BEV's alignment, the ego state
@@ -24,6 +24,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod init;
 pub mod model;
+pub mod passes;
 pub mod presets;
 pub mod projector;
 pub mod prompt;

@@ -330,6 +330,7 @@ impl Actor {
             tensor_from(data, [group.len() * bc.cameras, 3, h, w], &self.device())
         };
         let shared = obs.iter().all(|o| o.previous_bev.is_none() && o.bev_calibrations == first.bev_calibrations);
+        super::passes::count(|c| c.bev_encoder += 1);
         if shared {
             return enc.forward(images(obs), &first.bev_calibrations, None).map(Some);
         }
@@ -371,6 +372,7 @@ impl Actor {
         }
         let n: usize = grids.iter().map(|g| g[1] * g[2]).sum();
         let pixels = tensor_from(rows, [n, c.vlm.vision.patch_dim()], &self.device());
+        super::passes::count(|c| c.vision_encoder += 1);
         self.vlm.visual.forward(pixels, &grids, None)
     }
 
@@ -637,6 +639,7 @@ impl Actor {
     pub fn prefill_prepared(&self, p: &Prepared) -> ActorPrefix {
         let l = p.layout.ids.len();
         let mut cache = KvCache::new(self.config.vlm.text.num_hidden_layers);
+        super::passes::count(|c| c.prefill += 1);
         let (hidden, _) = self.decode_prepared(p, &[], l - 1..l, Some(&mut cache));
         let env = crate::critic::environment_tokens(hidden.clone(), &p.layout.env_positions()).ok();
         let logits = self.vlm.text.head(hidden.narrow(1, l - 1, 1));
@@ -782,7 +785,11 @@ impl Actor {
         let mut samplers: Vec<Sampler> = (0..n).map(|r| Sampler::new(config.sampling, r as u64)).collect();
         let mut tail = TailGrammar(Grammar::new(self.config.vocab));
         let processor: Option<&mut dyn LogitsProcessor> = if grammar { Some(&mut tail) } else { None };
-        decode_rows(first, |next| self.vlm.decode(next, &mut cache), &mut samplers, &config, processor)
+        let step = |next: &[u32]| {
+            super::passes::count(|c| c.decode_step += 1);
+            self.vlm.decode(next, &mut cache)
+        };
+        decode_rows(first, step, &mut samplers, &config, processor)
     }
 }
 

@@ -1,7 +1,8 @@
 //! `bench plan`: one-observation latency of the planner with its critic, as the paper's Fig. S1 breaks it down —
 //! the first candidate (both encoders, the prefill and the greedy action tail), a further candidate (its tail
-//! only, from the shared prefix), scoring the K = 4 candidates, one refinement, and the whole K = 4 plan. Weights
-//! are seeded random (latency does not depend on them).
+//! only, from the shared prefix), scoring the K = 4 candidates, one refinement, and the whole K = 4 plan. At a
+//! preset the weights are seeded random (latency does not depend on them); [`run_with`] times a trained actor
+//! and critic (`bench plan --checkpoint`).
 
 use burn::tensor::{Tensor, TensorData};
 
@@ -10,6 +11,7 @@ use crate::actor::bench::{synthetic_observation, time, BenchRecord};
 use crate::actor::presets::preset;
 use crate::actor::{ActionDecoding, Actor, ActorRequest};
 use crate::error::{ModelError, Result};
+use crate::tokenizer::TextTokenizer;
 
 /// Candidates of the whole-plan measurement (the paper's K = 4).
 pub const BENCH_K: usize = 4;
@@ -22,7 +24,20 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
     let device = crate::cpu_device();
     let actor = Actor::new(p.config.clone(), p.special, 0, &device)?;
     let critic = Critic::new(CriticConfig::for_actor(p.config.vlm.text.hidden_size), 0, &device)?;
-    let obs = synthetic_observation(&p.config, 7, false);
+    run_with(&actor, &critic, &tok, runs)
+}
+
+/// Runs the bench for a given actor and critic (a seeded noise observation of the actor's camera sizes) for
+/// `runs` timed runs after one warm-up.
+pub fn run_with(actor: &Actor, critic: &Critic, tok: &TextTokenizer, runs: usize) -> Result<Vec<BenchRecord>> {
+    if critic.config.d_model != actor.config.vlm.text.hidden_size {
+        return Err(ModelError::Input(format!(
+            "bench plan: the critic reads {}-wide hidden states, the actor writes {}",
+            critic.config.d_model, actor.config.vlm.text.hidden_size
+        )));
+    }
+    let device = actor.device();
+    let obs = synthetic_observation(&actor.config, 7, false);
     let poses = critic.config.poses;
     // Straight candidates at 2, 4, 6 and 8 m/s (the heads' cost does not depend on the values).
     let trajectories: Vec<f32> =
@@ -37,7 +52,7 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
     for run in 0..=runs {
         let sampling = ActionDecoding::Sample { temperature: 1.0, seed: run as u64 };
         let ((prefix, _), first) = time(|| {
-            let prepared = actor.prepare(&tok, &obs, &ActorRequest::default())?;
+            let prepared = actor.prepare(tok, &obs, &ActorRequest::default())?;
             let prefix = actor.prefill_prepared(&prepared);
             let greedy = actor.decode_actions(&prefix, ActionDecoding::Greedy)?;
             Ok((prefix, greedy))
@@ -51,7 +66,7 @@ pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
         let env_h = critic.project(env);
         let (_, refine) = time(|| Ok(critic.refine(tau0.clone(), env_h.clone()).into_data()))?;
         let (_, total) = time(|| {
-            let prepared = actor.prepare(&tok, &obs, &ActorRequest::default())?;
+            let prepared = actor.prepare(tok, &obs, &ActorRequest::default())?;
             let prefix = actor.prefill_prepared(&prepared);
             let _greedy = actor.decode_actions(&prefix, ActionDecoding::Greedy)?;
             let _further = actor.decode_candidates(&prefix, 0, BENCH_K - 1, sampling)?;

@@ -68,6 +68,22 @@ pub struct BenchActorArgs {
     pub json: bool,
 }
 
+#[derive(Debug, Args)]
+pub struct BenchPlanArgs {
+    /// Actor preset timed with seeded random weights when no --checkpoint is given.
+    #[arg(long, default_value = "small", conflicts_with = "checkpoint")]
+    pub preset: String,
+    /// A critic run (`train critic`) or one of its checkpoints: times its critic and the actor it serves.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Measured runs (after one warm-up run).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// One JSON object per measurement.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// `drivestack inspect …`.
 pub fn run(c: &InspectCommand) -> Result<ExitCode> {
     match c {
@@ -127,9 +143,31 @@ pub fn bench_actor(args: &BenchActorArgs) -> Result<ExitCode> {
     print_latencies(args, "the actor", drivestack_model::actor::bench::run)
 }
 
-/// `bench plan`: the planner with its critic (first candidate, a further one, scoring, refinement, K = 4 plan).
-pub fn bench_plan(args: &BenchActorArgs) -> Result<ExitCode> {
-    print_latencies(args, "the planner", drivestack_model::critic::bench::run)
+/// `bench plan`: the planner with its critic (first candidate, a further one, scoring, refinement, K = 4 plan),
+/// at a preset with random weights or for a critic run's critic and actor.
+pub fn bench_plan(args: &BenchPlanArgs) -> Result<ExitCode> {
+    let Some(ck) = &args.checkpoint else {
+        let actor_args = BenchActorArgs { preset: args.preset.clone(), runs: args.runs, json: args.json };
+        return print_latencies(&actor_args, "the planner", drivestack_model::critic::bench::run);
+    };
+    if args.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    if !drivestack_train::planner::is_critic_run(ck) {
+        bail!("{}: not a critic run (`drivestack train critic` writes one) nor one of its checkpoints", ck.display());
+    }
+    let planner = drivestack_train::planner::CriticPlanner::load(ck, Default::default())
+        .with_context(|| format!("loading the critic run {}", ck.display()))?;
+    let records = drivestack_model::critic::bench::run_with(&planner.actor, &planner.critic, &planner.tok, args.runs)
+        .with_context(|| format!("benchmarking the planner of {}", ck.display()))?;
+    let checkpoint = planner.critic_checkpoint.display().to_string();
+    for r in records {
+        Measurement::from_values(&r.name, "ms", &r.samples_ms)
+            .with("checkpoint", checkpoint.as_str())
+            .with("threads", rayon::current_num_threads())
+            .print(args.json);
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Runs a latency bench of the model room at `args.preset` and prints each measurement (median, min and max

@@ -241,6 +241,11 @@ pub struct EvalArgs {
     /// Seed of the candidates' sampling.
     #[arg(long, default_value_t = 0)]
     pub sample_seed: u64,
+    /// For a critic run: the paper's Fig. S1 sweep instead of one evaluation — K = 1…N candidates (default N = 6),
+    /// refinement off and on, each setting's EPDMS, PDMS and median planning latency beside the best-of-K oracle
+    /// and the baselines (sweep.csv and sweep.txt in --out).
+    #[arg(long, num_args = 0..=1, default_missing_value = "6", value_name = "N", conflicts_with_all = ["k", "sample", "no_refine", "best"])]
+    pub sweep_k: Option<usize>,
 }
 
 /// What identifies a dataset for a run: its path and its manifest's checksum.
@@ -596,6 +601,67 @@ fn sft(args: &SftArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `eval --sweep-k`: the critic planner over K = 1…`max_k`, refinement off and on.
+fn sweep(
+    args: &EvalArgs,
+    checkpoint: &Path,
+    set: &SceneSet,
+    train: &[drivestack_scene::Scene],
+    ds: &Dataset,
+    max_k: usize,
+    opts: V2Options,
+) -> Result<ExitCode> {
+    if !drivestack_train::planner::is_critic_run(checkpoint) {
+        bail!("{}: --sweep-k needs a critic run (`drivestack train critic` writes one)", checkpoint.display());
+    }
+    let bar = if args.json {
+        ProgressBar::hidden()
+    } else {
+        let steps = drivestack_train::sweep::sweep_progress_steps(set.scenes.len(), max_k);
+        crate::commands::score::progress_bar(steps, "sweeping K")
+    };
+    let planner = drivestack_train::planner::PlannerConfig {
+        delta_s: args.delta_s,
+        temperature: args.temperature,
+        ..Default::default()
+    };
+    let inputs = drivestack_train::eval::EvalInputs {
+        set,
+        train,
+        world_seed: ds.manifest().seed,
+        images: Some(ds.dir()),
+        planner,
+    };
+    let report =
+        drivestack_train::sweep::sweep_k(checkpoint, &inputs, max_k, args.knn, opts, args.sample_seed, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let out = args.out.clone().unwrap_or_else(|| args.checkpoint.clone());
+    let written = report.write(&out)?;
+    if args.json {
+        let rows: Vec<serde_json::Value> = report
+            .rows
+            .iter()
+            .map(|r| {
+                let oracle = report.oracles.iter().find(|(k, _)| *k == r.k).map(|(_, s)| s.means.score);
+                serde_json::json!({
+                    "k": r.k, "refine": r.refine, "epdms": r.summary.means.score, "pdms": r.summary.pdms_v1,
+                    "latency_ms": r.latency_ms, "refined_share": r.refined_share, "oracle_epdms": oracle,
+                })
+            })
+            .collect();
+        let baselines: serde_json::Map<String, serde_json::Value> =
+            report.baselines.iter().map(|(n, s)| (n.clone(), s.means.score.into())).collect();
+        println!("{}", serde_json::json!({ "sweep": rows, "baselines": baselines, "scenes": set.scenes.len() }));
+    } else {
+        print!("{}", report.table());
+        for w in written {
+            println!("wrote {}", w.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `drivestack eval`: a run's checkpoint (an actor, or a critic with its actor) on a split beside the baselines.
 pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     let ds = Dataset::open(&args.dataset)?;
     let set = SceneSet::load(&ds, Some(&args.split)).map_err(anyhow::Error::msg)?;
@@ -622,6 +688,9 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
         crate::commands::score::progress_bar(steps, "planning and scoring")
     };
     let opts = V2Options { human_filter: !args.no_human_filter };
+    if let Some(max_k) = args.sweep_k {
+        return sweep(args, &checkpoint, &set, &train, &ds, max_k, opts);
+    }
     let planner = drivestack_train::planner::PlannerConfig {
         k,
         refine: !args.no_refine,
