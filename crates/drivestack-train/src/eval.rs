@@ -308,7 +308,7 @@ pub fn evaluate_checkpoint(
                         token: scene.token.clone(),
                         candidates: c.candidates.len(),
                         chosen: c.choice.index(),
-                        refined: matches!(c.choice, drivestack_model::critic::gate::Choice::Refine { .. }),
+                        refined: c.refined,
                         scores: c.scores.clone(),
                     });
                 }

@@ -35,11 +35,15 @@ pub struct PlannerConfig {
     pub temperature: f32,
     /// Grammar-masked sampling (the critic can only score candidates that decode).
     pub grammar: bool,
+    /// Keep a refined plan only when the score head rates it above the candidate it came from (not in the
+    /// paper: a check by the critic's own judge, one more score of one trajectory).
+    #[serde(default)]
+    pub refine_check: bool,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        PlannerConfig { k: 4, refine: true, delta_s: 0.8, temperature: 1.0, grammar: true }
+        PlannerConfig { k: 4, refine: true, delta_s: 0.8, temperature: 1.0, grammar: true, refine_check: false }
     }
 }
 
@@ -56,8 +60,12 @@ pub struct PlanChoice {
     pub greedy_decodes: bool,
     /// The gate's choice.
     pub choice: Choice,
-    /// The plan driven: the chosen candidate, refined when the gate said so.
+    /// The plan driven: the chosen candidate, refined when the gate said so (and the check, when on, agreed).
     pub plan: Vec<[f64; 3]>,
+    /// Whether the plan driven is the refined one.
+    pub refined: bool,
+    /// ŝ of the refined plan, when the gate refined.
+    pub refined_score: Option<f32>,
 }
 
 /// One observation's decodable candidates with their predicted scores, before the gate.
@@ -210,17 +218,26 @@ impl CriticPlanner {
         let greedy_decodes = scored.drawn.first() == Some(&0);
         let choice = choose(&scores, self.config.delta_s, refine)
             .ok_or_else(|| TrainError::Input(format!("none of the first {k} candidates decodes")))?;
-        let plan = match choice {
-            Choice::Take { index } => candidates[index].clone(),
+        let (plan, refined, refined_score) = match choice {
+            Choice::Take { index } => (candidates[index].clone(), false, None),
             Choice::Refine { index } => {
                 let t = candidates[index].len();
+                let device = self.actor.device();
                 let v: Vec<f32> = candidates[index].iter().flat_map(|p| p.map(|x| x as f32)).collect();
-                let tau0 = Tensor::<3>::from_data(TensorData::new(v, [1, t, POSE_DIMS]), &self.actor.device());
-                let r = host_f32(self.critic.refine(tau0, scored.env_h.clone()))?;
-                r.chunks(POSE_DIMS).map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect()
+                let tau0 = Tensor::<3>::from_data(TensorData::new(v, [1, t, POSE_DIMS]), &device);
+                let tau_ref = self.critic.refine(tau0, scored.env_h.clone());
+                let pooled = self.critic.pool(scored.env_h.clone());
+                let s_ref = host_f32(self.critic.score(tau_ref.clone().unsqueeze_dim(1), pooled))?[0];
+                let r = host_f32(tau_ref)?;
+                let plan = r.chunks(POSE_DIMS).map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect();
+                if self.config.refine_check && !(s_ref > scores[index]) {
+                    (candidates[index].clone(), false, Some(s_ref))
+                } else {
+                    (plan, true, Some(s_ref))
+                }
             }
         };
-        Ok(PlanChoice { candidates, tokens, scores, greedy_decodes, choice, plan })
+        Ok(PlanChoice { candidates, tokens, scores, greedy_decodes, choice, plan, refined, refined_score })
     }
 }
 
@@ -264,6 +281,16 @@ mod tests {
         assert_eq!(four.candidates.len(), 4);
         assert!(matches!(four.choice, Choice::Refine { .. }));
         assert_ne!(four.plan, four.candidates[four.choice.index()], "the refined plan moved");
+        assert!(four.refined && four.refined_score.is_some());
+        // With the check, the refined plan is driven exactly when the score head rates it above its candidate.
+        p.config.refine_check = true;
+        let checked = p.plan(&obs, 9).expect("plans").expect("decodes");
+        let (i, s_ref) = (checked.choice.index(), checked.refined_score.expect("refinement ran"));
+        assert_eq!(s_ref, four.refined_score.unwrap());
+        assert_eq!(checked.refined, s_ref > checked.scores[i]);
+        let unrefined = checked.plan == checked.candidates[i];
+        assert_eq!(unrefined, !checked.refined);
+        p.config.refine_check = false;
 
         p.config.k = 1;
         let before = pass_counts();

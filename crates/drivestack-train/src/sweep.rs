@@ -13,7 +13,6 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use drivestack_model::critic::gate::Choice;
 use drivestack_pdm::evaluate::{evaluate_with_caches, metric_caches, ScenePlanner, Summary};
 use drivestack_pdm::score::V2Options;
 use drivestack_raster::CameraRenderer;
@@ -162,7 +161,7 @@ pub fn sweep_k(
                 let plan = match &scored {
                     Some(s) => {
                         let c = p.decide(s, k, refine)?;
-                        refined[j] += usize::from(matches!(c.choice, Choice::Refine { .. }));
+                        refined[j] += usize::from(c.refined);
                         Ok(c.plan)
                     }
                     None => Err(Arc::new(TrainError::Input(format!("scene {}: no candidate decodes", scene.token)))),

@@ -7,7 +7,6 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use drivestack_model::critic::gate::Choice;
 use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
 use drivestack_raster::{render_scene_bev, save_png, score_color, BevPlotOptions, CameraRenderer, Color};
 use drivestack_scene::dataset::Dataset;
@@ -38,6 +37,9 @@ pub struct PlanArgs {
     /// Never refine.
     #[arg(long)]
     pub no_refine: bool,
+    /// Keep a refined plan only when the score head rates it above its candidate.
+    #[arg(long, conflicts_with = "no_refine")]
+    pub refine_check: bool,
     /// Seed of the sampled candidates.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -56,7 +58,13 @@ fn trajectory(poses: &[[f64; 3]]) -> Trajectory {
 pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     let ds = Dataset::open(&args.dataset)?;
     let (scene, map) = load_scene_and_map(&ds, &args.scene)?;
-    let cfg = PlannerConfig { k: args.k, refine: !args.no_refine, delta_s: args.delta_s, ..Default::default() };
+    let cfg = PlannerConfig {
+        k: args.k,
+        refine: !args.no_refine,
+        delta_s: args.delta_s,
+        refine_check: args.refine_check,
+        ..Default::default()
+    };
     let planner = CriticPlanner::load(&args.checkpoint, cfg)?;
     let spec = ObservationSpec::of(&planner.actor.config, false);
     let weather = weather_of(ds.manifest().seed, &scene.log_name);
@@ -72,7 +80,7 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
         let s = driving_scores(&cache, plan, Some(V2Options::default()))?;
         Ok((s.pdms, s.epdms.unwrap_or(0.0)))
     };
-    let refined = matches!(choice.choice, Choice::Refine { .. });
+    let refined = choice.refined;
     let mut rows = Vec::new();
     for (i, (plan, &score)) in choice.candidates.iter().zip(&choice.scores).enumerate() {
         let (pdms, epdms) = truth(plan)?;

@@ -228,6 +228,9 @@ pub struct EvalArgs {
     /// For a critic run: never refine (take the best-scored candidate as it is).
     #[arg(long)]
     pub no_refine: bool,
+    /// For a critic run: keep a refined plan only when the score head rates it above its candidate.
+    #[arg(long, conflicts_with = "no_refine")]
+    pub refine_check: bool,
     /// With --k: K sampled candidates and no greedy one.
     #[arg(long)]
     pub sample: bool,
@@ -623,6 +626,7 @@ fn sweep(
     let planner = drivestack_train::planner::PlannerConfig {
         delta_s: args.delta_s,
         temperature: args.temperature,
+        refine_check: args.refine_check,
         ..Default::default()
     };
     let inputs = drivestack_train::eval::EvalInputs {
@@ -694,6 +698,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     let planner = drivestack_train::planner::PlannerConfig {
         k,
         refine: !args.no_refine,
+        refine_check: args.refine_check,
         delta_s: args.delta_s,
         temperature: args.temperature,
         ..Default::default()
