@@ -62,6 +62,9 @@ pub struct CriticDataConfig {
     pub split: String,
     /// Seed of the sampling streams.
     pub seed: u64,
+    /// Stop planning after this many minutes: the observations planned by then (in scene order) are the data
+    /// (`None`: every `stride`-th scene; a time-budgeted pipeline such as `demo` sets it).
+    pub max_minutes: Option<f64>,
 }
 
 impl Default for CriticDataConfig {
@@ -75,6 +78,7 @@ impl Default for CriticDataConfig {
             stride: 2,
             split: "train".into(),
             seed: 11,
+            max_minutes: None,
         }
     }
 }
@@ -96,6 +100,11 @@ impl CriticDataConfig {
         }
         if self.stride == 0 {
             return Err(TrainError::setting("data.stride", 0, "at least 1"));
+        }
+        if let Some(m) = self.max_minutes {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(TrainError::setting("data.max_minutes", m, "a finite value > 0"));
+            }
         }
         Ok(())
     }
@@ -232,8 +241,12 @@ pub fn build_critic_data(
     let v2 = Some(V2Options::default());
     let end = codebook.vocabulary().end_id;
     let (mut sets, mut env, mut planned) = (Vec::new(), Vec::new(), 0);
+    let started = std::time::Instant::now();
     for (i, sample) in samples.iter().enumerate() {
         progress(i, samples.len());
+        if cfg.max_minutes.is_some_and(|m| started.elapsed().as_secs_f64() >= 60.0 * m) {
+            break;
+        }
         let Some(scene) = by_token.get(sample.token.as_str()) else { continue };
         let Some(map) = src.maps.get(&scene.map_name) else { continue };
         let Ok(cache) = MetricCache::from_scene(scene, map).and_then(|c| PreparedCache::new(&c)) else { continue };

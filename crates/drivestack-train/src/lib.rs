@@ -10,6 +10,7 @@
 //! and trains the score and refinement heads; its planner ranks, gates and refines K candidates of one prefill,
 //! and the Fig. S1 sweep measures it over K.
 
+pub mod attention;
 pub mod bench;
 pub mod config;
 pub mod critic_data;

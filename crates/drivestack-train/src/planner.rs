@@ -230,7 +230,7 @@ impl CriticPlanner {
                 let s_ref = host_f32(self.critic.score(tau_ref.clone().unsqueeze_dim(1), pooled))?[0];
                 let r = host_f32(tau_ref)?;
                 let plan = r.chunks(POSE_DIMS).map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect();
-                if self.config.refine_check && !(s_ref > scores[index]) {
+                if self.config.refine_check && s_ref.partial_cmp(&scores[index]) != Some(std::cmp::Ordering::Greater) {
                     (candidates[index].clone(), false, Some(s_ref))
                 } else {
                     (plan, true, Some(s_ref))

@@ -16,8 +16,11 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run the whole pipeline on the embedded default: generate a small synthetic world, check it, print its
-    /// statistics, write the benchmark card of its test split and draw a few scenes.
+    /// The whole DriveStack-VLA pipeline on the embedded default, within one deadline (15 minutes): generate a
+    /// synthetic world (checked, its statistics and benchmark card), train stage 1 (SFT with Render-Teacher
+    /// Alignment), stage 2 (GRPO) and stage 3 (the self-critic), evaluate every stage and the baselines on the
+    /// test split, and write report.html / report.md with the table, training curves, candidate pictures and
+    /// attention maps. Resumable: a second run on the same --out continues.
     Demo(DemoArgs),
     /// Generate a synthetic NAVSIM-like dataset (maps, logs, scenes) into a directory.
     Generate(GenerateArgs),
@@ -63,18 +66,32 @@ pub enum Command {
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Output directory (dataset, statistics, pictures); replaced if it exists.
+    /// Output directory: the dataset, each stage's run, evaluations, pictures and report.html / report.md. A
+    /// directory holding a demo is resumed (finished stages are skipped, a cut stage continues).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Number of logs of the demo world.
-    #[arg(long, default_value_t = 6)]
+    /// Number of logs of the demo world (16 logs: 33 test scenes on seed 1).
+    #[arg(long, default_value_t = 16)]
     pub logs: usize,
-    /// Seed of the demo world.
+    /// Seed of the demo world (and of the training stages).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Number of scenes to draw.
     #[arg(long, default_value_t = 4)]
     pub pictures: usize,
+    /// The overall deadline in minutes (world, three stages, evaluations and report), shared among the stages.
+    #[arg(long, default_value_t = 15.0)]
+    pub minutes: f64,
+    /// Actor preset (`small`; `tiny` for a quick look).
+    #[arg(long, default_value = "small")]
+    pub preset: String,
+    /// Fixed optimiser steps per training stage instead of the deadline's shares (stage 3 then plans its
+    /// candidates on every 4th training scene): exact reruns and quick checks.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Start over: remove the output directory first.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Args)]

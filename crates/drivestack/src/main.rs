@@ -4,6 +4,8 @@
 mod bench;
 mod cli;
 mod commands;
+mod plot;
+mod report;
 
 use clap::Parser;
 

@@ -290,3 +290,62 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     let bad = drivestack(&[&stage3[..], &["--min-gap", "2"]].concat());
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("min_gap"));
 }
+
+#[test]
+fn the_demo_trains_the_three_stages_writes_its_report_and_resumes() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let dir = tmp.path().join("demo");
+    let d = dir.to_str().unwrap();
+    let args = ["demo", "--preset", "tiny", "--logs", "3", "--steps", "3", "--pictures", "1", "--out", d];
+    let first = ok(&args);
+    for stage in ["[1/6] the world", "[2/6] stage 1", "[3/6] stage 2", "[4/6] stage 3", "[5/6]", "[6/6]"] {
+        assert!(first.contains(stage), "`{stage}` missing: {first}");
+    }
+    // Every stage's run, evaluation and picture is there.
+    for f in ["pipeline.json", "results.json", "report.html", "report.md", "benchmark.md", "stats.txt"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    for run in ["stage1", "stage2", "stage3"] {
+        assert!(dir.join(run).join("checkpoints/latest").is_file(), "{run} has no checkpoint");
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).expect("results")).expect("json");
+    let rows = results["rows"].as_array().expect("rows");
+    let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().expect("a name")).collect();
+    for want in ["expert", "constant-velocity", "pdm-closed", "ego-knn", "Stage 1", "Stage 2", "Stage 3: critic's"] {
+        assert!(names.iter().any(|n| n.starts_with(want)), "no `{want}` row: {names:?}");
+    }
+    assert!(names.iter().any(|n| n.ends_with("with refinement")), "{names:?}");
+    for r in rows {
+        let epdms = r["scores"]["EPDMS"].as_f64().expect("an EPDMS");
+        assert!((0.0..=1.0).contains(&epdms), "{r}");
+        for (k, v) in r["scores"].as_object().expect("scores") {
+            if let Some(x) = v.as_f64() {
+                assert!((0.0..=1.0).contains(&x), "{k} of {r}");
+            }
+        }
+    }
+    // The HTML: one <tr> per result row in the results table, every picture a file beside it.
+    let html = std::fs::read_to_string(dir.join("report.html")).expect("html");
+    for n in &names {
+        assert!(html.contains(&format!("<tr><td>{}</td>", n.replace('\'', "&#39;"))), "no row for {n}");
+    }
+    let srcs: Vec<&str> = html.split("<img src=\"").skip(1).filter_map(|s| s.split('"').next()).collect();
+    for kind in ["curve_stage1_loss.svg", "curve_stage2_reward.svg", "curve_stage3.svg", "candidates_", "attention_"] {
+        assert!(srcs.iter().any(|s| s.starts_with(kind)), "no {kind} picture: {srcs:?}");
+    }
+    for s in &srcs {
+        assert!(!s.contains('/') && dir.join(s).is_file(), "{s} is not a file beside the report");
+    }
+    // A second run reuses every stage and gives the same table.
+    let again = ok(&args);
+    assert!(again.contains("resuming the demo") && again.contains("stage 1: SFT"), "{again}");
+    assert!(!again.contains("trained "), "no stage trained again: {again}");
+    let results2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).expect("results")).expect("json");
+    assert_eq!(results, results2);
+    // Other settings on the same directory are refused, naming them; --force starts over.
+    let bad = drivestack(&["demo", "--preset", "tiny", "--logs", "4", "--steps", "3", "--out", d]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("--logs 3 (stored) against 4"), "{err}");
+}

@@ -87,3 +87,50 @@ fn missing_inputs_are_clear_errors() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("nope"), "{err}");
 }
+
+/// Real data through the training room unchanged: the imported fixture trains a `tiny` stage-1 run (on its one
+/// log, so on split `test`) and `eval` writes the per-token CSV in navsim's columns.
+#[cfg(feature = "model")]
+#[test]
+fn a_stage1_run_trains_and_evaluates_on_imported_navsim_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("navsim");
+    for d in ["maps", "navsim_logs", "sensor_blobs", "scene_filter"] {
+        copy_dir(&fixtures().join(d), &root.join(d));
+    }
+    let s = |p: PathBuf| p.to_str().unwrap().to_string();
+    let ds = s(tmp.path().join("dataset"));
+    ok(&[
+        "navsim",
+        "import",
+        "--logs",
+        &s(root.join("navsim_logs/test")),
+        "--maps",
+        &s(root.join("maps")),
+        "--sensors",
+        &s(root.join("sensor_blobs/test")),
+        "--filter",
+        &s(root.join("scene_filter/navsim_fixture.yaml")),
+        "--out",
+        &ds,
+    ]);
+    // A codebook small enough for 25 scenes.
+    let config = tmp.path().join("sft.toml");
+    std::fs::write(&config, "preset = \"tiny\"\n[codebook]\nscales = 4\ncodes = 8\n").unwrap();
+    let run = s(tmp.path().join("run"));
+    let sft = ["train", "sft", "--dataset", &ds, "--out", &run, "--config", &s(config), "--split", "test"];
+    let out = ok(&[&sft[..], &["--val-split", "test", "--steps", "2", "--workers", "1"]].concat());
+    assert!(out.contains("trained 2 steps"), "{out}");
+    let ev = tmp.path().join("ev");
+    let stdout =
+        ok(&["eval", "--checkpoint", &run, "--dataset", &ds, "--split", "test", "--json", "--out", &s(ev.clone())]);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(v["scenes"], 25, "{v}");
+    assert!((0.0..=1.0).contains(&v["epdms"].as_f64().expect("an EPDMS")), "{v}");
+    let csv = std::fs::read_to_string(ev.join("eval.csv")).expect("eval.csv");
+    let header = csv.lines().next().expect("a header");
+    assert!(header.starts_with("token,valid,no_at_fault_collisions,drivable_area_compliance"), "{header}");
+    assert!(header.ends_with(",score"), "{header}");
+    assert_eq!(csv.lines().count(), 1 + 25, "one row per token");
+    assert!(csv.contains("b1854598bcf578ca,"), "the fixture's first token has its row");
+}

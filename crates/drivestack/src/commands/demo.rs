@@ -1,8 +1,8 @@
-//! `drivestack demo`: the whole pipeline on the embedded default, as far as it exists. For now: generate a
-//! small synthetic world, check it, print its statistics, write the benchmark card of its test split (expert,
+//! `drivestack demo`: the whole pipeline on the embedded default. Its world stage lives here: generate a
+//! synthetic world, check it, print its statistics, write the benchmark card of its test split (expert,
 //! constant-velocity, PDM-Closed and ego-knn plans scored with EPDMS), and draw a few scenes (bird's-eye views,
-//! one per situation where possible, and the front camera as teacher render and photo) with a contact sheet and
-//! a short report.
+//! one per situation where possible, and the front camera as teacher render and photo). The training stages,
+//! the evaluation and the report are in [`crate::commands::pipeline`].
 
 use crate::cli::DemoArgs;
 use crate::commands::generate::simulate;
@@ -19,7 +19,6 @@ use drivestack_world::dataset::{log_weather, photo_seed};
 use drivestack_world::{summarize, write_world, WorldConfig};
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
-use std::process::ExitCode;
 
 /// Picks up to `n` scenes that together show as many situations as possible, then fills up with scenes spread
 /// over the world.
@@ -46,17 +45,48 @@ fn pick_scenes<'a>(scenes: &[&'a Scene], n: usize) -> Vec<(&'a Scene, Option<Sit
     picked
 }
 
-pub fn run(args: &DemoArgs) -> Result<ExitCode> {
+/// What the world stage leaves for the report.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WorldOutputs {
+    /// Scene pictures written (file names in the demo directory) with their labels.
+    pub pictures: Vec<(String, String)>,
+    /// Logs, scenes and maps of the dataset.
+    pub counts: (usize, usize, usize),
+    /// Scenes of the test split.
+    pub test_scenes: usize,
+}
+
+/// The world stage: generate, check, statistics, benchmark card of the test split, scene pictures; everything
+/// under `out`, the dataset in `out/dataset`.
+/// `drivestack demo`: with the model built in, the whole pipeline (world, three stages, evaluation, report);
+/// without it, the world stage alone.
+pub fn run(args: &DemoArgs) -> Result<std::process::ExitCode> {
     if args.logs == 0 {
         bail!("--logs 0: the demo needs at least one log");
     }
+    if !(args.minutes.is_finite() && args.minutes > 0.0) {
+        bail!("--minutes {}: expected a positive number of minutes", args.minutes);
+    }
+    #[cfg(feature = "model")]
+    crate::commands::pipeline::run(args)?;
+    #[cfg(not(feature = "model"))]
+    {
+        if args.force && args.out.exists() {
+            std::fs::remove_dir_all(&args.out).with_context(|| format!("removing {}", args.out.display()))?;
+        }
+        world_stage(args, &args.out)?;
+        println!("(built without the model: the training stages need the default `model` feature)");
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+pub fn world_stage(args: &DemoArgs, out: &std::path::Path) -> Result<WorldOutputs> {
     let cfg = WorldConfig::default();
-    let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let data_dir = out.join("dataset");
     let t0 = std::time::Instant::now();
 
-    println!("[1/5] generating a synthetic world: {} logs, seed {}", args.logs, args.seed);
+    println!("      generating a synthetic world: {} logs, seed {}", args.logs, args.seed);
     let mut world = simulate(&cfg, args.seed, args.logs, true)?;
     let filter = drivestack_world::apply_filter(&mut world, &cfg, args.seed);
     for (split, c) in &filter.splits {
@@ -72,7 +102,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         t0.elapsed().as_secs_f64()
     );
 
-    println!("[2/5] checking the dataset");
+    println!("      checking the dataset");
     let report = dataset::check(&data_dir);
     println!("      {}", report.to_string().lines().last().unwrap_or_default());
     if !report.is_ok() {
@@ -80,7 +110,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         bail!("the generated dataset in {} has problems (listed above)", data_dir.display());
     }
 
-    println!("[3/5] statistics");
+    println!("      statistics");
     let stats = dataset::stats(&data_dir)?;
     let world_stats = summarize(world.scenes());
     let violations = world.violations();
@@ -88,7 +118,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     println!("{stats_text}");
     atomic_write(&out.join("stats.txt"), stats_text.as_bytes())?;
 
-    println!("[4/5] benchmark card of the test split (EPDMS, NAVSIM v2; ego-knn fitted on the train split)");
+    println!("      benchmark card of the test split (EPDMS, NAVSIM v2; ego-knn fitted on the train split)");
     let card = match BenchmarkInputs::load(&Dataset::open(&data_dir)?, "test") {
         Ok(inputs) => {
             let bar = progress_bar(inputs.progress_steps(), "      scoring");
@@ -110,11 +140,12 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         println!("      benchmark card: {} and {}", md_path.display(), json_path.display());
     }
 
-    println!("[5/5] drawing scenes");
+    println!("      drawing scenes");
     let maps: Vec<Map> = world.maps.iter().cloned().map(Map::new).collect();
     let map_of = |name: &str| maps.iter().find(|m| m.layers.name == name);
     let scenes: Vec<&Scene> = world.scenes().collect();
     let mut images = Vec::new();
+    let mut pictures = Vec::new();
     let mut report_md = String::new();
     let _ = writeln!(report_md, "# DriveStack demo\n");
     let _ = writeln!(
@@ -142,8 +173,10 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         };
         let image = render_scene_bev(scene, map, &opts);
         let label = sit.map(|s| s.name()).unwrap_or("scene");
-        let file = out.join(format!("bev_{label}_{}.png", scene.token));
+        let name = format!("bev_{label}_{}.png", scene.token);
+        let file = out.join(&name);
         save_png(&file, &image)?;
+        pictures.push((name, format!("{label}: scene {}", scene.token)));
         println!("      {}", file.display());
         let _ = writeln!(report_md, "![{label}]({})\n", file.file_name().and_then(|f| f.to_str()).unwrap_or_default());
         images.push(image);
@@ -161,6 +194,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
             let photo = render_camera(scene, map, cam, &style, size, photo_seed(&scene.current_frame().token));
             let file = out.join("teacher_vs_photo.png");
             save_png(&file, &grid(&[teacher, photo], 2, 8))?;
+            pictures.push(("teacher_vs_photo.png".into(), "front camera: teacher render and photo style".into()));
             println!("      {}", file.display());
             let _ = writeln!(
                 report_md,
@@ -174,7 +208,12 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         save_png(&file, &sheet)?;
         println!("      {}", file.display());
     }
-    atomic_write(&out.join("report.md"), report_md.as_bytes())?;
-    println!("done in {:.1} s; report: {}", t0.elapsed().as_secs_f64(), out.join("report.md").display());
-    Ok(ExitCode::SUCCESS)
+    atomic_write(&out.join("world.md"), report_md.as_bytes())?;
+    println!("      world done in {:.1} s ({})", t0.elapsed().as_secs_f64(), out.join("world.md").display());
+    let test_scenes = card.as_ref().map_or(0, |c| c.scenes);
+    Ok(WorldOutputs {
+        pictures,
+        counts: (manifest.counts.logs, manifest.counts.scenes, manifest.maps.len()),
+        test_scenes,
+    })
 }

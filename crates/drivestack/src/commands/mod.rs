@@ -9,6 +9,8 @@ pub mod generate;
 pub mod inspect;
 pub mod navsim;
 #[cfg(feature = "model")]
+pub mod pipeline;
+#[cfg(feature = "model")]
 pub mod plan;
 pub mod render;
 pub mod render_camera;

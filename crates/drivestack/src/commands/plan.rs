@@ -10,10 +10,10 @@ use clap::Args;
 use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
 use drivestack_raster::{render_scene_bev, save_png, score_color, BevPlotOptions, CameraRenderer, Color};
 use drivestack_scene::dataset::Dataset;
-use drivestack_scene::{Pose2, Trajectory};
+use drivestack_scene::{Map, Pose2, Scene, Trajectory};
 use drivestack_train::grpo::driving_scores;
 use drivestack_train::observe::{observe, weather_of, ImageRoot, ObservationSpec};
-use drivestack_train::planner::{CriticPlanner, PlannerConfig};
+use drivestack_train::planner::{CriticPlanner, PlanChoice, PlannerConfig};
 
 use crate::commands::render::load_scene_and_map;
 
@@ -55,6 +55,77 @@ fn trajectory(poses: &[[f64; 3]]) -> Trajectory {
     Trajectory::new(poses.iter().map(|p| Pose2::new(p[0], p[1], p[2])).collect(), 0.5)
 }
 
+/// One candidate of an explained plan.
+pub struct CandidateRow {
+    /// Its index among the decodable candidates.
+    pub index: usize,
+    /// `greedy` or `sampled`.
+    pub source: &'static str,
+    /// ŝ.
+    pub predicted: f32,
+    /// True PDMS and EPDMS (scored against the scene's future afterwards).
+    pub pdms: f64,
+    /// True EPDMS.
+    pub epdms: f64,
+    /// The poses.
+    pub plan: Vec<[f64; 3]>,
+}
+
+/// One scene planned, with the truth beside each candidate.
+pub struct Explained {
+    /// The candidates.
+    pub rows: Vec<CandidateRow>,
+    /// The planner's choice.
+    pub choice: PlanChoice,
+    /// True PDMS of the driven plan.
+    pub pdms: f64,
+    /// True EPDMS of the driven plan.
+    pub epdms: f64,
+}
+
+/// Plans `scene` with `planner` (sampling seed `seed`) and scores every candidate and the driven plan against the
+/// scene's future; `None` when no candidate decodes.
+pub fn explain(
+    planner: &CriticPlanner,
+    ds: &Dataset,
+    scene: &Scene,
+    map: &Map,
+    seed: u64,
+) -> Result<Option<Explained>> {
+    let spec = ObservationSpec::of(&planner.actor.config, false);
+    let weather = weather_of(ds.manifest().seed, &scene.log_name);
+    let obs = observe(scene, map, &spec, weather, Some(ImageRoot(ds.dir())), &mut CameraRenderer::default())?;
+    let Some(choice) = planner.plan(&obs, seed)? else { return Ok(None) };
+    // The truth, for the reader only: the scene's future scores what the planner proposed.
+    let cache = MetricCache::from_scene(scene, map)
+        .and_then(|c| PreparedCache::new(&c))
+        .with_context(|| format!("scene {}: building its metric cache", scene.token))?;
+    let truth = |plan: &[[f64; 3]]| -> Result<(f64, f64)> {
+        let s = driving_scores(&cache, plan, Some(V2Options::default()))?;
+        Ok((s.pdms, s.epdms.unwrap_or(0.0)))
+    };
+    let mut rows = Vec::new();
+    for (i, (plan, &predicted)) in choice.candidates.iter().zip(&choice.scores).enumerate() {
+        let (pdms, epdms) = truth(plan)?;
+        let source = if i == 0 && choice.greedy_decodes { "greedy" } else { "sampled" };
+        rows.push(CandidateRow { index: i, source, predicted, pdms, epdms, plan: plan.clone() });
+    }
+    let (pdms, epdms) = truth(&choice.plan)?;
+    Ok(Some(Explained { rows, choice, pdms, epdms }))
+}
+
+/// The scene with every candidate (coloured by true PDMS, labelled with ŝ and PDMS) and the driven plan (blue).
+pub fn picture(ex: &Explained, scene: &Scene, map: &Map) -> image::RgbImage {
+    let mut opts = BevPlotOptions::default();
+    for r in &ex.rows {
+        let label = format!("{}: s {:.2} p {:.2}", r.index, r.predicted, r.pdms);
+        opts.trajectories.push((label, trajectory(&r.plan), score_color(r.pdms)));
+    }
+    let label = if ex.choice.refined { "driven (refined)" } else { "driven" };
+    opts.trajectories.push((label.into(), trajectory(&ex.choice.plan), Color::rgb(40, 90, 230)));
+    render_scene_bev(scene, map, &opts)
+}
+
 pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     let ds = Dataset::open(&args.dataset)?;
     let (scene, map) = load_scene_and_map(&ds, &args.scene)?;
@@ -66,28 +137,11 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
         ..Default::default()
     };
     let planner = CriticPlanner::load(&args.checkpoint, cfg)?;
-    let spec = ObservationSpec::of(&planner.actor.config, false);
-    let weather = weather_of(ds.manifest().seed, &scene.log_name);
-    let obs = observe(&scene, &map, &spec, weather, Some(ImageRoot(ds.dir())), &mut CameraRenderer::default())?;
-    let Some(choice) = planner.plan(&obs, args.seed)? else {
+    let Some(ex) = explain(&planner, &ds, &scene, &map, args.seed)? else {
         bail!("scene {}: no candidate of the actor decodes", args.scene);
     };
-    // The truth, for the reader only: the scene's future scores what the planner proposed.
-    let cache = MetricCache::from_scene(&scene, &map)
-        .and_then(|c| PreparedCache::new(&c))
-        .with_context(|| format!("scene {}: building its metric cache", args.scene))?;
-    let truth = |plan: &[[f64; 3]]| -> Result<(f64, f64)> {
-        let s = driving_scores(&cache, plan, Some(V2Options::default()))?;
-        Ok((s.pdms, s.epdms.unwrap_or(0.0)))
-    };
-    let refined = choice.refined;
-    let mut rows = Vec::new();
-    for (i, (plan, &score)) in choice.candidates.iter().zip(&choice.scores).enumerate() {
-        let (pdms, epdms) = truth(plan)?;
-        let source = if i == 0 && choice.greedy_decodes { "greedy" } else { "sampled" };
-        rows.push((i, source, score, pdms, epdms, plan));
-    }
-    let (pdms, epdms) = truth(&choice.plan)?;
+    let (choice, pdms, epdms, refined) = (&ex.choice, ex.pdms, ex.epdms, ex.choice.refined);
+    let rows: Vec<_> = ex.rows.iter().map(|r| (r.index, r.source, r.predicted, r.pdms, r.epdms, &r.plan)).collect();
     if args.json {
         let candidates: Vec<serde_json::Value> = rows
             .iter()
@@ -115,13 +169,7 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
         );
     }
     if let Some(out) = &args.picture {
-        let mut opts = BevPlotOptions::default();
-        for (i, _, score, p, _, plan) in &rows {
-            opts.trajectories.push((format!("{i}: s {score:.2} p {p:.2}"), trajectory(plan), score_color(*p)));
-        }
-        let label = if refined { "driven (refined)" } else { "driven" };
-        opts.trajectories.push((label.into(), trajectory(&choice.plan), Color::rgb(40, 90, 230)));
-        save_png(out, &render_scene_bev(&scene, &map, &opts)).with_context(|| format!("writing {}", out.display()))?;
+        save_png(out, &picture(&ex, &scene, &map)).with_context(|| format!("writing {}", out.display()))?;
         if !args.json {
             println!("{}", out.display());
         }

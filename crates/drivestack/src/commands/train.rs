@@ -68,6 +68,9 @@ pub struct CriticArgs {
     /// The smallest best-to-worst PDMS gap of a kept observation (default 0.2).
     #[arg(long)]
     pub min_gap: Option<f64>,
+    /// Stop planning candidates after this many minutes; the observations planned by then are the data.
+    #[arg(long)]
+    pub data_minutes: Option<f64>,
     /// Seed of the heads' initialisation and of the observation order.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -337,6 +340,9 @@ fn resolve_critic(args: &CriticArgs) -> Result<CriticTrainConfig> {
     }
     if let Some(g) = args.min_gap {
         cfg.data.min_gap = g;
+    }
+    if let Some(m) = args.data_minutes {
+        cfg.data.max_minutes = Some(m);
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
