@@ -217,7 +217,7 @@ pub const ACTOR_NAME: &str = "actor (greedy)";
 pub struct EvalInputs<'a> {
     /// The split's scenes and maps.
     pub set: &'a SceneSet,
-    /// The train split's scenes (`ego-knn` is fitted on them).
+    /// The train split's scenes (`ego-knn` is fitted on them; none: `ego-knn` is left out).
     pub train: &'a [Scene],
     /// The world seed behind drawn photos' per-log weather.
     pub world_seed: Option<u64>,
@@ -349,8 +349,10 @@ pub fn evaluate_checkpoint(
     };
     let greedy_planner = critic.as_ref().map(|_| Precomputed { name: ACTOR_NAME.into(), plans: greedy_plans });
     let actor_planner = Precomputed { name, plans };
+    // Without a train split (an imported NAVSIM test split) there is nothing to fit ego-knn on: it is left out.
     let baselines = Baseline::ALL
         .iter()
+        .filter(|b| !(train.is_empty() && **b == Baseline::EgoKnn))
         .map(|b| b.planner(train, knn))
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;

@@ -193,8 +193,10 @@ pub fn sweep_k(
             plans,
         })
         .collect();
+    // Without a train split (an imported NAVSIM test split) there is nothing to fit ego-knn on: it is left out.
     let baselines = Baseline::ALL
         .iter()
+        .filter(|b| !(train.is_empty() && **b == Baseline::EgoKnn))
         .map(|b| b.planner(train, knn))
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;

@@ -114,11 +114,8 @@ fn a_stage1_run_trains_and_evaluates_on_imported_navsim_data() {
         "--out",
         &ds,
     ]);
-    // A codebook small enough for 25 scenes.
-    let config = tmp.path().join("sft.toml");
-    std::fs::write(&config, "preset = \"tiny\"\n[codebook]\nscales = 4\ncodes = 8\n").unwrap();
     let run = s(tmp.path().join("run"));
-    let sft = ["train", "sft", "--dataset", &ds, "--out", &run, "--config", &s(config), "--split", "test"];
+    let sft = ["train", "sft", "--dataset", &ds, "--out", &run, "--preset", "tiny", "--split", "test"];
     let out = ok(&[&sft[..], &["--val-split", "test", "--steps", "2", "--workers", "1"]].concat());
     assert!(out.contains("trained 2 steps"), "{out}");
     let ev = tmp.path().join("ev");
@@ -133,4 +130,7 @@ fn a_stage1_run_trains_and_evaluates_on_imported_navsim_data() {
     assert!(header.ends_with(",score"), "{header}");
     assert_eq!(csv.lines().count(), 1 + 25, "one row per token");
     assert!(csv.contains("b1854598bcf578ca,"), "the fixture's first token has its row");
+    // No train split to fit ego-knn on: the table has the other baselines and not it.
+    let table = std::fs::read_to_string(ev.join("eval.txt")).expect("eval.txt");
+    assert!(table.contains("pdm-closed") && table.contains("expert") && !table.contains("ego-knn"), "{table}");
 }

@@ -671,6 +671,16 @@ fn sweep(
     Ok(ExitCode::SUCCESS)
 }
 
+/// The train split's scenes, which ego-knn is fitted on; a dataset without a train split (an imported NAVSIM
+/// test split) has none, and the evaluation leaves ego-knn out, saying so on stderr.
+pub fn knn_scenes(ds: &Dataset) -> Result<Vec<drivestack_scene::Scene>> {
+    if !ds.splits().any(|s| s == "train") {
+        eprintln!("{}: no train split, so no ego-knn baseline", ds.dir().display());
+        return Ok(Vec::new());
+    }
+    Ok(drivestack_pdm::baselines::train_scenes(ds)?)
+}
+
 /// `drivestack eval`: a run's checkpoint (an actor, or a critic with its actor) on a split beside the baselines.
 pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     let ds = Dataset::open(&args.dataset)?;
@@ -678,7 +688,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     if set.scenes.is_empty() {
         bail!("{}: split `{}` has no scenes", args.dataset.display(), args.split);
     }
-    let train = drivestack_pdm::baselines::train_scenes(&ds)?;
+    let train = knn_scenes(&ds)?;
     let checkpoint =
         if args.best { drivestack_train::eval::best_checkpoint(&args.checkpoint)? } else { args.checkpoint.clone() };
     let critic = drivestack_train::planner::is_critic_run(&checkpoint);
