@@ -118,10 +118,11 @@ pub fn explain(
 pub fn picture(ex: &Explained, scene: &Scene, map: &Map) -> image::RgbImage {
     let mut opts = BevPlotOptions::default();
     for r in &ex.rows {
-        let label = format!("{}: s {:.2} p {:.2}", r.index, r.predicted, r.pdms);
+        // Short enough for the legend: index, predicted score ŝ, true PDMS.
+        let label = format!("{} s{:.2} p{:.2}", r.index, r.predicted, r.pdms);
         opts.trajectories.push((label, trajectory(&r.plan), score_color(r.pdms)));
     }
-    let label = if ex.choice.refined { "driven (refined)" } else { "driven" };
+    let label = if ex.choice.refined { "refined plan" } else { "driven plan" };
     opts.trajectories.push((label.into(), trajectory(&ex.choice.plan), Color::rgb(40, 90, 230)));
     render_scene_bev(scene, map, &opts)
 }
