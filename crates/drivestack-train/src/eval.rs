@@ -349,13 +349,7 @@ pub fn evaluate_checkpoint(
     };
     let greedy_planner = critic.as_ref().map(|_| Precomputed { name: ACTOR_NAME.into(), plans: greedy_plans });
     let actor_planner = Precomputed { name, plans };
-    // Without a train split (an imported NAVSIM test split) there is nothing to fit ego-knn on: it is left out.
-    let baselines = Baseline::ALL
-        .iter()
-        .filter(|b| !(train.is_empty() && **b == Baseline::EgoKnn))
-        .map(|b| b.planner(train, knn))
-        .collect::<std::result::Result<Vec<_>, _>>()
-        .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;
+    let baselines = fit_baselines(train, knn)?;
     // One metric cache per scene, for choosing the best candidates and for scoring every planner.
     let caches = metric_caches(set, progress);
     let best = candidates.map(|c| best_candidates(set, &caches, codebook, &sampled, c, opts));
@@ -380,6 +374,17 @@ pub fn evaluate_checkpoint(
     });
     let summaries = scores.iter().map(|s| s.summary()).collect();
     Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices })
+}
+
+/// The benchmark's baselines in [`Baseline::ALL`] order, `ego-knn` (k = `knn`) fitted on `train`. Without a
+/// train split (an imported NAVSIM test split) there is nothing to fit it on: it is left out.
+pub(crate) fn fit_baselines(train: &[Scene], knn: usize) -> Result<Vec<Box<dyn ScenePlanner>>> {
+    Baseline::ALL
+        .iter()
+        .filter(|b| !(train.is_empty() && **b == Baseline::EgoKnn))
+        .map(|b| b.planner(train, knn))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))
 }
 
 /// The map of `scene`, which the set must have loaded.

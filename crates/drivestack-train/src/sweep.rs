@@ -19,7 +19,7 @@ use drivestack_raster::CameraRenderer;
 use drivestack_scene::dataset::atomic_write;
 
 use crate::error::{Result, TrainError};
-use crate::eval::{best_candidates, map_of, CandidateOptions, EvalInputs, Precomputed};
+use crate::eval::{best_candidates, fit_baselines, map_of, CandidateOptions, EvalInputs, Precomputed};
 use crate::observe::{observe, weather_of, ImageRoot, ObservationSpec};
 use crate::planner::{is_critic_run, CriticPlanner, PlannerConfig};
 use drivestack_pdm::baselines::Baseline;
@@ -193,13 +193,7 @@ pub fn sweep_k(
             plans,
         })
         .collect();
-    // Without a train split (an imported NAVSIM test split) there is nothing to fit ego-knn on: it is left out.
-    let baselines = Baseline::ALL
-        .iter()
-        .filter(|b| !(train.is_empty() && **b == Baseline::EgoKnn))
-        .map(|b| b.planner(train, knn))
-        .collect::<std::result::Result<Vec<_>, _>>()
-        .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))?;
+    let baselines = fit_baselines(train, knn)?;
     let mut planners: Vec<&dyn ScenePlanner> = named.iter().map(|n| n as &dyn ScenePlanner).collect();
     planners.extend(oracles.iter().map(|o| o as &dyn ScenePlanner));
     planners.extend(baselines.iter().map(|b| b.as_ref()));

@@ -23,16 +23,14 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-#[test]
-fn import_cache_and_score() {
-    let tmp = tempfile::tempdir().unwrap();
-    let root = tmp.path().join("navsim");
+/// Copies the fixture under `tmp` and imports it into `ds`; returns the import's JSON summary.
+fn import_fixture(tmp: &Path, ds: &Path) -> String {
+    let root = tmp.join("navsim");
     for d in ["maps", "navsim_logs", "sensor_blobs", "scene_filter"] {
         copy_dir(&fixtures().join(d), &root.join(d));
     }
     let s = |p: PathBuf| p.to_str().unwrap().to_string();
-    let ds = tmp.path().join("dataset");
-    let out = ok(&[
+    ok(&[
         "navsim",
         "import",
         "--logs",
@@ -44,9 +42,17 @@ fn import_cache_and_score() {
         "--filter",
         &s(root.join("scene_filter/navsim_fixture.yaml")),
         "--out",
-        &s(ds.clone()),
+        &s(ds.to_path_buf()),
         "--json",
-    ]);
+    ])
+}
+
+#[test]
+fn import_cache_and_score() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = |p: PathBuf| p.to_str().unwrap().to_string();
+    let ds = tmp.path().join("dataset");
+    let out = import_fixture(tmp.path(), &ds);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(v["scenes"], 25);
     ok(&["dataset", "check", &s(ds.clone())]);
@@ -94,26 +100,9 @@ fn missing_inputs_are_clear_errors() {
 #[test]
 fn a_stage1_run_trains_and_evaluates_on_imported_navsim_data() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = tmp.path().join("navsim");
-    for d in ["maps", "navsim_logs", "sensor_blobs", "scene_filter"] {
-        copy_dir(&fixtures().join(d), &root.join(d));
-    }
     let s = |p: PathBuf| p.to_str().unwrap().to_string();
     let ds = s(tmp.path().join("dataset"));
-    ok(&[
-        "navsim",
-        "import",
-        "--logs",
-        &s(root.join("navsim_logs/test")),
-        "--maps",
-        &s(root.join("maps")),
-        "--sensors",
-        &s(root.join("sensor_blobs/test")),
-        "--filter",
-        &s(root.join("scene_filter/navsim_fixture.yaml")),
-        "--out",
-        &ds,
-    ]);
+    import_fixture(tmp.path(), Path::new(&ds));
     let run = s(tmp.path().join("run"));
     let sft = ["train", "sft", "--dataset", &ds, "--out", &run, "--preset", "tiny", "--split", "test"];
     let out = ok(&[&sft[..], &["--val-split", "test", "--steps", "2", "--workers", "1"]].concat());
