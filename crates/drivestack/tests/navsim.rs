@@ -122,4 +122,12 @@ fn a_stage1_run_trains_and_evaluates_on_imported_navsim_data() {
     // No train split to fit ego-knn on: the table has the other baselines and not it.
     let table = std::fs::read_to_string(ev.join("eval.txt")).expect("eval.txt");
     assert!(table.contains("pdm-closed") && table.contains("expert") && !table.contains("ego-knn"), "{table}");
+    // Stage 3 on the same split, and `plan` on one of its tokens.
+    let critic = s(tmp.path().join("critic"));
+    let stage3 = ["train", "critic", "--actor", &run, "--dataset", &ds, "--out", &critic, "--split", "test"];
+    ok(&[&stage3[..], &["--steps", "2", "--stride", "2", "--min-gap", "0"]].concat());
+    let pl = ok(&["plan", "--checkpoint", &critic, "--dataset", &ds, "--scene", "b1854598bcf578ca", "--json"]);
+    let p: serde_json::Value = serde_json::from_str(pl.trim()).unwrap_or_else(|e| panic!("{e}: {pl}"));
+    assert!(!p["candidates"].as_array().expect("candidates").is_empty(), "{p}");
+    assert!((0.0..=1.0).contains(&p["plan"]["epdms"].as_f64().expect("an EPDMS")), "{p}");
 }

@@ -19,7 +19,7 @@ use drivestack_pdm::evaluate::{SceneSet, Summary, SUMMARY_COLUMNS};
 use drivestack_pdm::V2Options;
 use drivestack_scene::dataset::{atomic_write, Dataset};
 use drivestack_scene::Scene;
-use drivestack_train::eval::{evaluate_checkpoint, progress_steps, EvalInputs, EvalReport};
+use drivestack_train::eval::{evaluate_checkpoint, progress_steps, EvalInputs, EvalReport, ACTOR_NAME};
 use drivestack_train::planner::{CriticPlanner, PlannerConfig};
 use serde::{Deserialize, Serialize};
 
@@ -419,6 +419,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 /// The planner names of the table, in order (the baselines come from the stage-1 evaluation).
 const STAGE1: &str = "Stage 1 (SFT + RTA), greedy";
 const STAGE2: &str = "Stage 2 (GRPO), greedy";
+const STAGE3_GREEDY: &str = "Stage 3: greedy (the stage-2 actor it serves)";
 const STAGE3_BEST: &str = "Stage 3: critic's best of K = 4";
 const STAGE3_REFINED: &str = "Stage 3: critic's best of K = 4, with refinement";
 const ORACLE: &str = "best of K = 4 by the true score (oracle)";
@@ -454,6 +455,10 @@ fn evaluate_all(l: &Layout, dataset: &Dataset, set: &SceneSet, train: &[Scene]) 
         let no_refine = PlannerConfig { refine: false, ..Default::default() };
         let best = eval(&l.stage3, "eval_stage3_no_refine", no_refine, true)?;
         let refined = eval(&l.stage3, "eval_stage3", PlannerConfig::default(), true)?;
+        // The critic evaluation's greedy row: the served actor's own plan, next to the critic's choice.
+        if let Some((_, g)) = best.scores.iter().zip(&best.summaries).find(|(p, _)| p.planner == ACTOR_NAME) {
+            rows.push(ResultRow::of(STAGE3_GREEDY, g));
+        }
         rows.push(ResultRow::of(STAGE3_BEST, best.actor()));
         rows.push(ResultRow::of(STAGE3_REFINED, refined.actor()));
         if let Some(c) = &refined.candidates {

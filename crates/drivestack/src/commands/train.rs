@@ -71,6 +71,9 @@ pub struct CriticArgs {
     /// Stop planning candidates after this many minutes; the observations planned by then are the data.
     #[arg(long)]
     pub data_minutes: Option<f64>,
+    /// The split the candidates come from (default train).
+    #[arg(long)]
+    pub split: Option<String>,
     /// Seed of the heads' initialisation and of the observation order.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -343,6 +346,9 @@ fn resolve_critic(args: &CriticArgs) -> Result<CriticTrainConfig> {
     }
     if let Some(m) = args.data_minutes {
         cfg.data.max_minutes = Some(m);
+    }
+    if let Some(s) = &args.split {
+        cfg.data.split = s.clone();
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
