@@ -61,12 +61,29 @@ pub struct CriticTrainConfig {
     pub refine_weight: f64,
     /// The heads' sizes (`d_model` is taken from the actor).
     pub heads: CriticHeadsConfig,
+    /// Which candidates the refinement head learns to move to the best one.
+    #[serde(default)]
+    pub refine_pairs: RefinePairs,
     /// The candidate data.
     #[serde(default)]
     pub data: CriticDataConfig,
     /// Checkpoints.
     #[serde(default)]
     pub checkpoint: CheckpointConfig,
+}
+
+/// The refinement head's training pairs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefinePairs {
+    /// The paper's: the second-best candidate to the best.
+    #[default]
+    SecondBest,
+    /// Every candidate to the best, the best itself included (its target is no change): the inference input is
+    /// whichever candidate the score head picks, not the second-best. Measured on world 1's three critics (same
+    /// candidate data): K = 4 test EPDMS with refinement 0.633 / 0.764 / 0.700 against 0.653 / 0.764 / 0.733
+    /// with the paper's pairs, so not the default.
+    All,
 }
 
 /// The heads' sizes and bounds (see [`CriticConfig`]).
@@ -109,6 +126,7 @@ impl Default for CriticTrainConfig {
             rank_weight: RANK_WEIGHT,
             rank_temperature: RANK_TEMPERATURE,
             refine_weight: 1.0,
+            refine_pairs: RefinePairs::SecondBest,
             heads: CriticHeadsConfig::default(),
             data: CriticDataConfig::default(),
             checkpoint: CheckpointConfig { every_steps: 100, keep_last: 2, keep_every: 0 },
@@ -233,12 +251,13 @@ struct Item {
     env: Tensor<3>,
     trajs: Tensor<4>,
     targets: Vec<f32>,
-    second: Tensor<3>,
+    /// The refinement's inputs `[P, poses, 3]` and their target, the best candidate, repeated `[P, poses, 3]`.
+    refine_from: Tensor<3>,
     best: Tensor<3>,
     best_set: Vec<usize>,
 }
 
-fn items(data: &CriticData, device: &Device) -> Vec<Item> {
+fn items(data: &CriticData, pairs: RefinePairs, device: &Device) -> Vec<Item> {
     data.sets
         .iter()
         .zip(&data.env)
@@ -247,17 +266,22 @@ fn items(data: &CriticData, device: &Device) -> Vec<Item> {
             let k = set.trajectories.len();
             let t = set.trajectories.first()?.len();
             let flat: Vec<f32> = set.trajectories.iter().flatten().flat_map(|p| p.map(|v| v as f32)).collect();
-            let pose = |i: usize| {
-                let v: Vec<f32> = set.trajectories[i].iter().flat_map(|p| p.map(|v| v as f32)).collect();
-                Tensor::<3>::from_data(TensorData::new(v, [1, t, POSE_DIMS]), device)
+            let poses = |list: &[usize]| {
+                let v: Vec<f32> =
+                    list.iter().flat_map(|&i| set.trajectories[i].iter().flat_map(|p| p.map(|v| v as f32))).collect();
+                Tensor::<3>::from_data(TensorData::new(v, [list.len(), t, POSE_DIMS]), device)
+            };
+            let from: Vec<usize> = match pairs {
+                RefinePairs::SecondBest => vec![s],
+                RefinePairs::All => (0..k).collect(),
             };
             let top = set.pdms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             Some(Item {
                 env: Tensor::<3>::from_data(TensorData::new(env.data.clone(), [1, env.shape[0], env.shape[1]]), device),
                 trajs: Tensor::<4>::from_data(TensorData::new(flat, [1, k, t, POSE_DIMS]), device),
                 targets: set.pdms.iter().map(|&p| p as f32).collect(),
-                second: pose(s),
-                best: pose(b),
+                refine_from: poses(&from),
+                best: poses(&vec![b; from.len()]),
                 best_set: (0..k).filter(|&i| set.pdms[i] == top).collect(),
             })
         })
@@ -317,7 +341,7 @@ pub fn train_critic(
         data.sets.iter().map(|s| s.pdms.len()).sum::<usize>()
     ));
     let device: Device = cpu_device().autodiff();
-    let train = items(&data, &device);
+    let train = items(&data, cfg.refine_pairs, &device);
     if train.is_empty() {
         return Err(TrainError::Input(format!(
             "no observation passed the candidate filter (>= {} candidates, a PDMS gap >= {}): nothing to train on",
@@ -392,7 +416,10 @@ pub fn train_critic(
             let argmax = (0..pred.len()).max_by(|&a, &b| pred[a].total_cmp(&pred[b])).unwrap_or(0);
             top1 += f64::from(u8::from(it.best_set.contains(&argmax)));
             let ls = score_loss(s, std::slice::from_ref(&it.targets), cfg.rank_weight, cfg.rank_temperature)?;
-            let lr_ = refine_loss(critic.refine(it.second.clone(), env_h), it.best.clone());
+            let [p, _, _] = it.refine_from.dims();
+            let [_, n_env, d_h] = env_h.dims();
+            let lr_ =
+                refine_loss(critic.refine(it.refine_from.clone(), env_h.expand([p, n_env, d_h])), it.best.clone());
             s_sum += host(ls.clone());
             r_sum += host(lr_.clone());
             let l = (ls + lr_.mul_scalar(cfg.refine_weight)).div_scalar(n);
@@ -450,8 +477,10 @@ pub fn train_critic(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::critic_data::CandidateSet;
     use crate::test_support::{stage1_run, world};
     use drivestack_model::critic::checkpoint::is_critic_checkpoint;
+    use drivestack_model::HostTensor;
 
     fn config(steps: u64) -> CriticTrainConfig {
         CriticTrainConfig {
@@ -462,6 +491,38 @@ mod tests {
             checkpoint: CheckpointConfig { every_steps: 2, keep_last: 2, keep_every: 0 },
             ..CriticTrainConfig::default()
         }
+    }
+
+    #[test]
+    fn the_refinement_pairs_are_the_second_best_or_every_candidate_to_the_best() {
+        let traj = |x: f64| (1..=8).map(|i| [x * i as f64, 0.0, 0.0]).collect::<Vec<_>>();
+        let set = CandidateSet {
+            token: "t".into(),
+            trajectories: vec![traj(1.0), traj(2.0), traj(3.0)],
+            pdms: vec![0.5, 0.9, 0.7],
+            epdms: vec![0.5, 0.9, 0.7],
+            sources: vec![("a".into(), true); 3],
+        };
+        let data = CriticData {
+            config: CriticDataConfig::default(),
+            actor: "a".into(),
+            sources: vec!["a".into()],
+            planned: 1,
+            sets: vec![set],
+            env: vec![HostTensor::new(vec![2, 4], vec![0.0; 8])],
+        };
+        let device = cpu_device();
+        let x_of = |t: &Tensor<3>| -> Vec<f32> {
+            let [p, n, _] = t.dims();
+            let v = HostTensor::from_tensor(t.clone()).data;
+            (0..p).map(|r| v[r * n * POSE_DIMS + (n - 1) * POSE_DIMS]).collect()
+        };
+        // The paper's: the second-best (PDMS 0.7, x = 3 per pose) to the best (0.9, x = 2).
+        let it = &items(&data, RefinePairs::SecondBest, &device)[0];
+        assert_eq!((x_of(&it.refine_from), x_of(&it.best)), (vec![24.0], vec![16.0]));
+        // Every candidate, the best included, to the best.
+        let it = &items(&data, RefinePairs::All, &device)[0];
+        assert_eq!((x_of(&it.refine_from), x_of(&it.best)), (vec![8.0, 16.0, 24.0], vec![16.0; 3]));
     }
 
     fn lines(dir: &Path) -> Vec<CriticMetrics> {

@@ -4,7 +4,10 @@
 mod bench;
 mod cli;
 mod commands;
+// The demo pipeline's report and curves (it needs the model).
+#[cfg(feature = "model")]
 mod plot;
+#[cfg(feature = "model")]
 mod report;
 
 use clap::Parser;

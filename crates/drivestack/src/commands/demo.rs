@@ -75,7 +75,11 @@ pub fn run(args: &DemoArgs) -> Result<std::process::ExitCode> {
             std::fs::remove_dir_all(&args.out).with_context(|| format!("removing {}", args.out.display()))?;
         }
         world_stage(args, &args.out)?;
-        println!("(built without the model: the training stages need the default `model` feature)");
+        println!(
+            "(built without the model: the training stages — preset `{}`{} — need the default `model` feature)",
+            args.preset,
+            args.steps.map_or_else(String::new, |n| format!(", {n} steps each"))
+        );
     }
     Ok(std::process::ExitCode::SUCCESS)
 }
