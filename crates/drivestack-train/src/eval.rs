@@ -227,6 +227,12 @@ pub struct EvalInputs<'a> {
     pub planner: crate::planner::PlannerConfig,
 }
 
+/// The sampling seed of scene `index` of an evaluated split for base seed `base`: what `eval`, the sweep and the
+/// demo's pictures use, so that they show the same candidates.
+pub fn scene_seed(base: u64, index: usize) -> u64 {
+    base ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
 /// How many times [`evaluate_checkpoint`] calls its `progress` for `scenes` scenes: once per planned scene,
 /// once per metric cache, and once per scene and scored planner (the actor, the oracle with candidates, the
 /// greedy plan beside a critic's choice, the baselines).
@@ -294,7 +300,7 @@ pub fn evaluate_checkpoint(
         let map = map_of(set, scene)?;
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
-        let seed = candidates.map_or(0, |c| c.seed) ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let seed = scene_seed(candidates.map_or(0, |c| c.seed), i);
         if let Some(p) = &critic {
             let missing = || Arc::new(TrainError::Input(format!("scene {}: no candidate decodes", scene.token)));
             let choice = p.plan(&obs, seed)?;

@@ -149,7 +149,7 @@ pub fn sweep_k(
         let map = map_of(set, scene)?;
         let obs =
             observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), images.map(ImageRoot), &mut renderer)?;
-        let scene_seed = seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let scene_seed = crate::eval::scene_seed(seed, i);
         for k in 1..=max_k {
             let t0 = Instant::now();
             let scored = p.scored_candidates(&obs, scene_seed, k)?;

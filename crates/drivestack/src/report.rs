@@ -127,7 +127,7 @@ impl Report {
                         }
                     }
                     Block::Image { src, caption } => {
-                        let _ = writeln!(m, "![{caption}]({src})");
+                        let _ = writeln!(m, "![{caption}]({src})\n\n*{caption}*");
                     }
                     Block::Pre(t) => {
                         let _ = writeln!(m, "```\n{}\n```", t.trim_end());

@@ -348,4 +348,23 @@ fn the_demo_trains_the_three_stages_writes_its_report_and_resumes() {
     let bad = drivestack(&["demo", "--preset", "tiny", "--logs", "4", "--steps", "3", "--out", d]);
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("--logs 3 (stored) against 4"), "{err}");
+    // --force empties a demo directory only, never another one.
+    let other = tmp.path().join("notes");
+    std::fs::create_dir_all(&other).expect("dir");
+    std::fs::write(other.join("keep.txt"), "mine").expect("file");
+    let bad = drivestack(&[
+        "demo",
+        "--preset",
+        "tiny",
+        "--logs",
+        "3",
+        "--steps",
+        "3",
+        "--force",
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("not a demo directory"), "{err}");
+    assert!(other.join("keep.txt").is_file());
 }

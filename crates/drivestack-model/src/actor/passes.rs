@@ -1,7 +1,7 @@
 //! Counts of the actor's passes on the current thread: encoder runs, decoder prefills and incremental decoding
 //! steps. They make the inference path's cost claims checkable (paper Fig. S1: K candidates pay the encoders and
 //! the prefill once, the further candidates one batched action tail), by tests and by whoever profiles a
-//! planner. Per thread, so concurrent work elsewhere does not move them; a few relaxed integer adds per pass.
+//! planner. Per thread (a thread-local cell), so concurrent work elsewhere does not move them; one add per pass.
 
 use std::cell::Cell;
 
@@ -19,13 +19,14 @@ pub struct PassCounts {
 }
 
 impl PassCounts {
-    /// What ran between `earlier` and `self`.
+    /// What ran between `earlier` and `self` (both read on this thread; a count from elsewhere gives 0, not a
+    /// wrap-around).
     pub fn since(self, earlier: PassCounts) -> PassCounts {
         PassCounts {
-            bev_encoder: self.bev_encoder - earlier.bev_encoder,
-            vision_encoder: self.vision_encoder - earlier.vision_encoder,
-            prefill: self.prefill - earlier.prefill,
-            decode_step: self.decode_step - earlier.decode_step,
+            bev_encoder: self.bev_encoder.saturating_sub(earlier.bev_encoder),
+            vision_encoder: self.vision_encoder.saturating_sub(earlier.vision_encoder),
+            prefill: self.prefill.saturating_sub(earlier.prefill),
+            decode_step: self.decode_step.saturating_sub(earlier.decode_step),
         }
     }
 }

@@ -56,8 +56,6 @@ pub struct WorldOutputs {
     pub test_scenes: usize,
 }
 
-/// The world stage: generate, check, statistics, benchmark card of the test split, scene pictures; everything
-/// under `out`, the dataset in `out/dataset`.
 /// `drivestack demo`: with the model built in, the whole pipeline (world, three stages, evaluation, report);
 /// without it, the world stage alone.
 pub fn run(args: &DemoArgs) -> Result<std::process::ExitCode> {
@@ -71,8 +69,8 @@ pub fn run(args: &DemoArgs) -> Result<std::process::ExitCode> {
     crate::commands::pipeline::run(args)?;
     #[cfg(not(feature = "model"))]
     {
-        if args.force && args.out.exists() {
-            std::fs::remove_dir_all(&args.out).with_context(|| format!("removing {}", args.out.display()))?;
+        if args.force {
+            remove_demo_dir(&args.out)?;
         }
         world_stage(args, &args.out)?;
         println!(
@@ -82,6 +80,22 @@ pub fn run(args: &DemoArgs) -> Result<std::process::ExitCode> {
         );
     }
     Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// The world stage: generate, check, statistics, benchmark card of the test split, scene pictures; everything
+/// under `out`, the dataset in `out/dataset`.
+/// Removes `dir` for `--force`, only when it is a demo's directory (a `pipeline.json`, or a demo dataset) or
+/// empty: `--out` naming another directory is refused rather than emptied.
+pub fn remove_demo_dir(dir: &std::path::Path) -> Result<()> {
+    if !dir.exists() {
+        return Ok(());
+    }
+    let empty = std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.next().is_none();
+    let demo = dir.join("pipeline.json").is_file() || dir.join("dataset/manifest.json").is_file();
+    if !(empty || demo) {
+        bail!("--force: {} is not a demo directory (no pipeline.json, no dataset/); not removing it", dir.display());
+    }
+    std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))
 }
 
 pub fn world_stage(args: &DemoArgs, out: &std::path::Path) -> Result<WorldOutputs> {

@@ -39,8 +39,9 @@ pub const PIPELINE_VERSION: u32 = 1;
 /// the default (16 logs, `small`, two cores): world 15 s, the four evaluations and the report 9 s.
 pub const SHARES: [(&str, f64); 4] = [("stage1", 0.62), ("stage2", 0.20), ("stage3", 0.06), ("evaluation", 0.06)];
 /// Seconds a training command spends outside its optimisation budget (loading, rendering its samples, the final
-/// checkpoint), taken off its budget: 34 s for stage 1 on the default, 21 s for stage 2, 9 s for stage 3.
-const STAGE_OVERHEAD_S: f64 = 35.0;
+/// checkpoint, for stage 3 the heads' 10 epochs), taken off its budget: measured on the default as 34 s for
+/// stage 1, 21 s for stage 2 and 9 s for stage 3, rounded up.
+const STAGE_OVERHEAD_S: [(&str, f64); 3] = [("stage1", 35.0), ("stage2", 25.0), ("stage3", 12.0)];
 /// The smallest stage budget (minutes).
 const MIN_BUDGET_MIN: f64 = 0.1;
 
@@ -65,9 +66,13 @@ pub struct StageRecord {
     pub wall_s: f64,
     /// Whether it finished.
     pub done: bool,
-    /// Why it failed, for a stage the demo goes on without (stage 3).
+    /// Why it failed, for a stage the demo goes on without (stage 3; retried by the next run).
     #[serde(default)]
     pub failed: Option<String>,
+    /// When its running attempt started (seconds since the Unix epoch); left set by an attempt that was killed,
+    /// whose time the next run adds to `wall_s`.
+    #[serde(default)]
+    pub attempt_started: Option<f64>,
 }
 
 /// `pipeline.json`.
@@ -161,14 +166,35 @@ impl PipelineState {
     }
 }
 
+/// Seconds since the Unix epoch.
+fn now_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The wall time of a killed attempt of the stage running in `run` that started at `started`: until the last
+/// write under the run directory (its metrics grow every step), 0 when nothing was written.
+fn killed_attempt_s(run: &Path, started: f64) -> f64 {
+    let last = [run.join("metrics.jsonl"), run.join("checkpoints/latest"), run.to_path_buf()]
+        .iter()
+        .filter_map(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
+        .filter_map(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_secs_f64())
+        .fold(f64::NEG_INFINITY, f64::max);
+    (last - started).max(0.0)
+}
+
 /// The budget (minutes) of `stage` when `left_s` seconds are left: its share of them among the shares of the
 /// stages still to run, less the command's overhead.
+///
+/// # Panics
+/// When `stage` is not one of [`SHARES`]' training stages (a programming error).
 pub fn stage_budget(stage: &str, left_s: f64) -> f64 {
-    let at = SHARES.iter().position(|(s, _)| *s == stage).unwrap_or(0);
+    let at = SHARES.iter().position(|(s, _)| *s == stage).expect("a stage with a share");
+    let overhead = STAGE_OVERHEAD_S.iter().find(|(s, _)| *s == stage).map_or(0.0, |(_, o)| *o);
     let rest: f64 = SHARES[at..].iter().map(|(_, w)| w).sum();
     // A stage's own overhead comes out of its share.
     let share = SHARES[at].1 / rest;
-    ((left_s * share - STAGE_OVERHEAD_S) / 60.0).max(MIN_BUDGET_MIN)
+    ((left_s * share - overhead) / 60.0).max(MIN_BUDGET_MIN)
 }
 
 /// Runs `argv` (without the program name) as the command line would.
@@ -209,7 +235,7 @@ impl ResultRow {
     }
 }
 
-/// `results.json`: the table and, per stage, where its evaluation files are.
+/// `results.json`: the table (each stage's own evaluation files are in `eval_stage*/`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Results {
@@ -242,11 +268,13 @@ impl Layout {
 
 /// Runs the whole demo (see the module doc).
 pub fn run(args: &DemoArgs) -> Result<()> {
-    let l = Layout::new(&args.out);
-    if args.force && l.dir.exists() {
-        std::fs::remove_dir_all(&l.dir).with_context(|| format!("removing {}", l.dir.display()))?;
+    if args.force {
+        crate::commands::demo::remove_demo_dir(&args.out)?;
     }
-    std::fs::create_dir_all(&l.dir).with_context(|| format!("creating {}", l.dir.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    // Absolute paths in the stored commands: a resumed demo run from another directory continues the same runs.
+    let dir = std::fs::canonicalize(&args.out).with_context(|| format!("resolving {}", args.out.display()))?;
+    let l = Layout::new(&dir);
     let mut state = PipelineState::open(&l.dir, args)?;
     let resumed = !state.stages.is_empty();
     if resumed {
@@ -342,6 +370,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             println!("{title}: done");
             continue;
         }
+        let run_dir = match *name {
+            "stage1" => &l.stage1,
+            "stage2" => &l.stage2,
+            _ => &l.stage3,
+        };
+        let rec = state.stages.entry((*name).into()).or_default();
+        // An attempt that was killed: its time counts against the deadline.
+        if let Some(started) = rec.attempt_started.take() {
+            rec.wall_s += killed_attempt_s(run_dir, started);
+        }
         let left_s = 60.0 * args.minutes - state.spent_s();
         let rec = state.stages.entry((*name).into()).or_default();
         if rec.command.is_empty() {
@@ -355,29 +393,29 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         }
         println!("      drivestack {}", rec.command.join(" "));
         let argv = rec.command.clone();
+        rec.attempt_started = Some(now_s());
         state.save(&l.dir)?;
         let t = Instant::now();
         let outcome = run_command(&argv);
         let rec = state.stages.entry((*name).into()).or_default();
         rec.wall_s += t.elapsed().as_secs_f64();
+        rec.attempt_started = None;
         rec.done = outcome.is_ok();
+        rec.failed = outcome.as_ref().err().map(|e| format!("{e:#}"));
+        state.save(&l.dir)?;
         // Stage 3 may find no observation with a clear best-to-worst gap (an actor that samples one plan): the
-        // demo goes on without it and says so.
+        // demo goes on without it, says so, and the next run tries it again (its candidate data is kept).
         if let (Err(e), "stage3") = (&outcome, *name) {
             println!("      stage 3 did not train: {e:#}; the demo goes on without it");
-            rec.failed = Some(format!("{e:#}"));
-            rec.done = true;
-            state.save(&l.dir)?;
             continue;
         }
-        state.save(&l.dir)?;
         outcome.with_context(|| format!("{name} of the demo (re-run the demo to resume it)"))?;
     }
 
     // 5. Evaluation of every stage on the test split.
     let dataset = Dataset::open(&l.dataset)?;
     let set = SceneSet::load(&dataset, Some("test")).map_err(anyhow::Error::msg)?;
-    let train = drivestack_pdm::baselines::train_scenes(&dataset)?;
+    let train = crate::commands::train::knn_scenes(&dataset)?;
     let results_path = l.dir.join("results.json");
     let results = if state.done("evaluation") && results_path.is_file() {
         println!("[5/6] evaluation: done");
@@ -611,9 +649,11 @@ fn candidate_pictures(l: &Layout, dataset: &Dataset, set: &SceneSet) -> Result<V
         let Some(scene) = set.scenes.iter().find(|s| s.token == token) else { continue };
         let Some(map) = set.maps.get(&scene.map_name) else { continue };
         // The seed eval used for this scene (its index mixed in), so the picture shows the evaluated plan.
-        let index = set.scenes.iter().position(|s| s.token == token).unwrap_or(0) as u64;
-        let seed = index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let index = set.scenes.iter().position(|s| s.token == token).unwrap_or(0);
+        let seed = drivestack_train::eval::scene_seed(0, index);
         let Some(ex) = crate::commands::plan::explain(&planner, dataset, scene, map, seed)? else { continue };
+        // Index 0 is the greedy plan only when it decodes.
+        let what = if ex.choice.greedy_decodes { what } else { "chose among sampled candidates (no greedy plan)" };
         let file = format!("candidates_{i}_{token}.png");
         drivestack_raster::save_png(l.dir.join(&file), &crate::commands::plan::picture(&ex, scene, map))?;
         let scores: Vec<String> =
@@ -636,7 +676,7 @@ fn candidate_pictures(l: &Layout, dataset: &Dataset, set: &SceneSet) -> Result<V
 
 /// Attention maps of the stage-1 actor over the front camera, teacher and photo side by side, for up to two
 /// test scenes (those with perception situations first).
-fn attention_pictures(l: &Layout, dataset: &Dataset, set: &SceneSet) -> Result<Vec<(String, String)>> {
+fn attention_pictures(l: &Layout, preset: &str, dataset: &Dataset, set: &SceneSet) -> Result<Vec<(String, String)>> {
     use drivestack_model::actor::checkpoint::load_tokenizer;
     let ck = drivestack_train::eval::resolve_checkpoint(&l.stage1)?;
     let actor_dir = ck.join(drivestack_train::run::ACTOR_DIR);
@@ -654,7 +694,7 @@ fn attention_pictures(l: &Layout, dataset: &Dataset, set: &SceneSet) -> Result<V
         .and_then(|l| l.get("attn_layers"))
         .and_then(|a| a.as_array())
         .map(|a| a.iter().filter_map(|x| x.as_integer()).filter_map(|x| usize::try_from(x).ok()).collect())
-        .unwrap_or_else(|| drivestack_train::SftConfig::for_preset("small").loss.attn_layers);
+        .unwrap_or_else(|| drivestack_train::SftConfig::for_preset(preset).loss.attn_layers);
     let src = drivestack_train::sample::SceneSource {
         scenes: &set.scenes,
         maps: &set.maps,
@@ -748,8 +788,12 @@ fn build_report(
         v.into_iter().map(|(src, caption)| Block::Image { src, caption }).collect()
     };
     sections.push(Section { heading: "Training curves".into(), blocks: image_blocks(curves(l)) });
+    // Pictures are best-effort, as the curves are: one that cannot be drawn is named and left out.
     let cands = if drivestack_train::planner::is_critic_run(&l.stage3) {
-        candidate_pictures(l, dataset, set)?
+        candidate_pictures(l, dataset, set).unwrap_or_else(|e| {
+            println!("      no candidate pictures: {e:#}");
+            Vec::new()
+        })
     } else {
         Vec::new()
     };
@@ -765,7 +809,10 @@ fn build_report(
     sections.push(Section { heading: "Candidates, the critic's choice and refinement".into(), blocks });
     sections.push(Section {
         heading: "Action-to-vision attention (stage 1, the paper's Fig. 4 style)".into(),
-        blocks: image_blocks(attention_pictures(l, dataset, set)?),
+        blocks: image_blocks(attention_pictures(l, &args.preset, dataset, set).unwrap_or_else(|e| {
+            println!("      no attention maps: {e:#}");
+            Vec::new()
+        })),
     });
     sections.push(Section { heading: "The world".into(), blocks: image_blocks(world.pictures.clone()) });
     let read = |p: PathBuf| std::fs::read_to_string(&p).unwrap_or_else(|_| format!("({} missing)", p.display()));
@@ -773,8 +820,9 @@ fn build_report(
         .push(Section { heading: "Benchmark card".into(), blocks: vec![Block::Pre(read(l.dir.join("benchmark.md")))] });
     let mut configs = Vec::new();
     for (name, run) in [("stage 1", &l.stage1), ("stage 2", &l.stage2), ("stage 3", &l.stage3)] {
-        configs.push(Block::Para(format!("{name}: {}", run.join("config.toml").display())));
-        configs.push(Block::Pre(read(run.join("config.toml"))));
+        let config = run.join(drivestack_train::run::CONFIG_FILE);
+        configs.push(Block::Para(format!("{name}: {}", config.display())));
+        configs.push(Block::Pre(read(config)));
     }
     sections.push(Section { heading: "Configuration".into(), blocks: configs });
     sections.push(Section {
@@ -790,13 +838,28 @@ mod tests {
 
     #[test]
     fn each_stage_gets_its_share_of_the_time_left_less_its_overhead() {
-        // 885 s left at stage 1: 0.62 of the 0.94 of shares still to come.
+        // 885 s left at stage 1: 0.62 of the 0.94 of shares still to come (583.7 s), less its 35 s: 9.145 minutes.
         let b = stage_budget("stage1", 885.0);
-        assert!((b - (885.0 * 0.62 / 0.94 - STAGE_OVERHEAD_S) / 60.0).abs() < 1e-12, "{b}");
-        // Stage 3 with 120 s left shares them with the evaluation only.
+        assert!((b - 9.1454).abs() < 1e-3, "{b}");
+        // Stage 3 with 120 s left shares them with the evaluation only (half each), less its 12 s.
         let b = stage_budget("stage3", 120.0);
-        assert!((b - (120.0 * 0.5 - STAGE_OVERHEAD_S) / 60.0).abs() < 1e-12, "{b}");
+        assert!((b - 0.8).abs() < 1e-9, "{b}");
+        // The shares of what is still to run sum to one: stage 2 then takes 0.2 / 0.32 of what is left.
+        let b = stage_budget("stage2", 320.0);
+        assert!((b - (200.0 - 25.0) / 60.0).abs() < 1e-9, "{b}");
         // No time left: the smallest budget, never a negative one.
+        assert_eq!(stage_budget("stage3", 0.0), MIN_BUDGET_MIN);
         assert_eq!(stage_budget("stage2", -30.0), MIN_BUDGET_MIN);
+    }
+
+    #[test]
+    fn a_killed_attempt_lasts_until_the_last_write_of_its_run() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        std::fs::write(dir.path().join("metrics.jsonl"), "{}\n").expect("written");
+        let written = now_s();
+        let t = killed_attempt_s(dir.path(), written - 5.0);
+        assert!((4.0..=7.0).contains(&t), "{t}");
+        // An attempt that wrote nothing after it started lasted nothing.
+        assert_eq!(killed_attempt_s(dir.path(), written + 60.0), 0.0);
     }
 }
