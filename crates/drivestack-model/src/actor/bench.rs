@@ -55,15 +55,21 @@ pub(crate) fn time<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
     Ok((out, t.elapsed().as_secs_f64() * 1e3))
 }
 
-/// Runs the bench at `preset_name` (`small` for the CPU numbers; `paper` needs 4B weights) for `runs` timed runs
-/// after one warm-up, on the CPU device.
-pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
+/// The seeded random actor of preset `preset_name` on the CPU device, with the preset's tokenizer: what the
+/// latency benches time (latency does not depend on the weights).
+pub fn preset_actor(preset_name: &str) -> Result<(Actor, crate::tokenizer::TextTokenizer)> {
     let p = preset(preset_name)?;
     let tok =
         p.tokenizer.ok_or_else(|| ModelError::Input(format!("preset `{preset_name}` has no built-in tokenizer")))?;
-    let device = crate::cpu_device();
-    let actor = Actor::new(p.config.clone(), p.special, 0, &device)?;
-    let obs = synthetic_observation(&p.config, 7, false);
+    let actor = Actor::new(p.config, p.special, 0, &crate::cpu_device())?;
+    Ok((actor, tok))
+}
+
+/// Runs the bench at `preset_name` (`small` for the CPU numbers; `paper` needs 4B weights) for `runs` timed runs
+/// after one warm-up, on the CPU device.
+pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
+    let (actor, tok) = preset_actor(preset_name)?;
+    let obs = synthetic_observation(&actor.config, 7, false);
     let names = [
         "actor_bev_encoder",
         "actor_vision_encoder",

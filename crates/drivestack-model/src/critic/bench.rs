@@ -7,8 +7,7 @@
 use burn::tensor::{Tensor, TensorData};
 
 use super::{Critic, CriticConfig, POSE_DIMS};
-use crate::actor::bench::{synthetic_observation, time, BenchRecord};
-use crate::actor::presets::preset;
+use crate::actor::bench::{preset_actor, synthetic_observation, time, BenchRecord};
 use crate::actor::{ActionDecoding, Actor, ActorRequest};
 use crate::error::{ModelError, Result};
 use crate::tokenizer::TextTokenizer;
@@ -18,12 +17,8 @@ pub const BENCH_K: usize = 4;
 
 /// Runs the bench at `preset_name` for `runs` timed runs after one warm-up, on the CPU device.
 pub fn run(preset_name: &str, runs: usize) -> Result<Vec<BenchRecord>> {
-    let p = preset(preset_name)?;
-    let tok =
-        p.tokenizer.ok_or_else(|| ModelError::Input(format!("preset `{preset_name}` has no built-in tokenizer")))?;
-    let device = crate::cpu_device();
-    let actor = Actor::new(p.config.clone(), p.special, 0, &device)?;
-    let critic = Critic::new(CriticConfig::for_actor(p.config.vlm.text.hidden_size), 0, &device)?;
+    let (actor, tok) = preset_actor(preset_name)?;
+    let critic = Critic::new(CriticConfig::for_actor(actor.config.vlm.text.hidden_size), 0, &actor.device())?;
     run_with(&actor, &critic, &tok, runs)
 }
 

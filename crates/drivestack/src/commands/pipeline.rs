@@ -45,9 +45,6 @@ const STAGE_OVERHEAD_S: [(&str, f64); 3] = [("stage1", 35.0), ("stage2", 25.0), 
 /// The smallest stage budget (minutes).
 const MIN_BUDGET_MIN: f64 = 0.1;
 
-/// A stage's command line for a budget in minutes.
-type CommandOf<'a> = Box<dyn Fn(f64) -> Vec<String> + 'a>;
-
 /// A critic.csv record: token, chosen candidate, refined.
 type ChoiceRow = (String, usize, bool);
 
@@ -266,6 +263,41 @@ impl Layout {
     }
 }
 
+impl Layout {
+    /// The run directory of training stage `name`.
+    fn run(&self, name: &str) -> &Path {
+        match name {
+            "stage1" => &self.stage1,
+            "stage2" => &self.stage2,
+            _ => &self.stage3,
+        }
+    }
+}
+
+/// The command line of training stage `name` for a budget of `minutes` (or the demo's fixed `--steps`): stage 1
+/// on the dataset, stage 2 from stage 1, stage 3 for stage 2's actor (its minutes bound the candidate planning;
+/// with fixed steps it plans every 4th training scene instead).
+fn stage_command(name: &str, l: &Layout, args: &DemoArgs, minutes: f64) -> Vec<String> {
+    let (ds, s1, s2, s3) = (path_str(&l.dataset), path_str(&l.stage1), path_str(&l.stage2), path_str(&l.stage3));
+    let mut c: Vec<String> = match name {
+        "stage1" => vec!["train", "sft", "--dataset", &ds, "--out", &s1, "--preset", &args.preset],
+        "stage2" => vec!["train", "rft", "--init", &s1, "--dataset", &ds, "--out", &s2],
+        _ => vec!["train", "critic", "--actor", &s2, "--dataset", &ds, "--out", &s3],
+    }
+    .into_iter()
+    .map(String::from)
+    .collect();
+    let m = format!("{minutes:.2}");
+    match (args.steps, name) {
+        (Some(n), "stage3") => c.extend(["--steps".into(), n.to_string(), "--stride".into(), "4".into()]),
+        (Some(n), _) => c.extend(["--steps".into(), n.to_string()]),
+        (None, "stage3") => c.extend(["--data-minutes".into(), m]),
+        (None, _) => c.extend(["--minutes".into(), m]),
+    }
+    c.extend(["--seed".into(), args.seed.to_string()]);
+    c
+}
+
 /// Runs the whole demo (see the module doc).
 pub fn run(args: &DemoArgs) -> Result<()> {
     if args.force {
@@ -305,76 +337,17 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     }
 
     // 2–4. The three stages, each the command a user would type.
-    let ds = path_str(&l.dataset);
-    let seed = args.seed.to_string();
-    // The budget flags: fixed steps, or minutes (stage 3 takes its minutes for candidate planning instead).
-    let budget = |flag: &str, m: f64| -> Vec<String> {
-        match args.steps {
-            Some(n) => vec!["--steps".into(), n.to_string()],
-            None => vec![flag.to_string(), format!("{m:.2}")],
-        }
-    };
-    let stages: [(&str, &str, CommandOf<'_>); 3] = [
-        (
-            "stage1",
-            "[2/6] stage 1: SFT with Render-Teacher Alignment (fits the action codebook first)",
-            Box::new(|m: f64| {
-                ["train", "sft", "--dataset", &ds, "--out", &path_str(&l.stage1), "--preset", &args.preset]
-                    .into_iter()
-                    .map(String::from)
-                    .chain(budget("--minutes", m))
-                    .chain(["--seed".into(), seed.clone()])
-                    .collect()
-            }),
-        ),
-        (
-            "stage2",
-            "[3/6] stage 2: GRPO from stage 1 (reward: the scorer's sub-scores and the format)",
-            Box::new(|m: f64| {
-                ["train", "rft", "--init", &path_str(&l.stage1), "--dataset", &ds, "--out", &path_str(&l.stage2)]
-                    .into_iter()
-                    .map(String::from)
-                    .chain(budget("--minutes", m))
-                    .chain(["--seed".into(), seed.clone()])
-                    .collect()
-            }),
-        ),
-        (
-            "stage3",
-            "[4/6] stage 3: the self-critic for the stage-2 actor (candidates, score head, refinement head)",
-            Box::new(|m: f64| {
-                let mut c: Vec<String> = [
-                    "train",
-                    "critic",
-                    "--actor",
-                    &path_str(&l.stage2),
-                    "--dataset",
-                    &ds,
-                    "--out",
-                    &path_str(&l.stage3),
-                ]
-                .into_iter()
-                .map(String::from)
-                .collect();
-                match args.steps {
-                    Some(_) => c.extend(budget("", m).into_iter().chain(["--stride".into(), "4".into()])),
-                    None => c.extend(["--data-minutes".to_string(), format!("{m:.2}")]),
-                }
-                c.extend(["--seed".into(), seed.clone()]);
-                c
-            }),
-        ),
+    let stages = [
+        ("stage1", "[2/6] stage 1: SFT with Render-Teacher Alignment (fits the action codebook first)"),
+        ("stage2", "[3/6] stage 2: GRPO from stage 1 (reward: the scorer's sub-scores and the format)"),
+        ("stage3", "[4/6] stage 3: the self-critic for the stage-2 actor (candidates, score head, refinement head)"),
     ];
-    for (name, title, command) in &stages {
+    for (name, title) in &stages {
         if state.done(name) {
             println!("{title}: done");
             continue;
         }
-        let run_dir = match *name {
-            "stage1" => &l.stage1,
-            "stage2" => &l.stage2,
-            _ => &l.stage3,
-        };
+        let run_dir = l.run(name);
         let rec = state.stages.entry((*name).into()).or_default();
         // An attempt that was killed: its time counts against the deadline.
         if let Some(started) = rec.attempt_started.take() {
@@ -385,7 +358,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         if rec.command.is_empty() {
             let budget = stage_budget(name, left_s);
             rec.budget_minutes = args.steps.is_none().then_some(budget);
-            rec.command = command(budget);
+            rec.command = stage_command(name, &l, args, budget);
         }
         match rec.budget_minutes {
             Some(m) => println!("{title}: {m:.1} min"),
@@ -861,5 +834,30 @@ mod tests {
         assert!((4.0..=7.0).contains(&t), "{t}");
         // An attempt that wrote nothing after it started lasted nothing.
         assert_eq!(killed_attempt_s(dir.path(), written + 60.0), 0.0);
+    }
+
+    #[test]
+    fn each_stage_runs_from_the_previous_one_with_its_budget_flag() {
+        let l = Layout::new(Path::new("/d"));
+        let mut args = DemoArgs {
+            out: "/d".into(),
+            logs: 16,
+            seed: 3,
+            pictures: 1,
+            minutes: 15.0,
+            preset: "small".into(),
+            steps: None,
+            force: false,
+        };
+        let line = |name: &str, args: &DemoArgs| stage_command(name, &l, args, 0.5).join(" ");
+        assert_eq!(
+            line("stage2", &args),
+            "train rft --init /d/stage1 --dataset /d/dataset --out /d/stage2 --minutes 0.50 --seed 3"
+        );
+        assert!(line("stage3", &args)
+            .ends_with("--actor /d/stage2 --dataset /d/dataset --out /d/stage3 --data-minutes 0.50 --seed 3"));
+        args.steps = Some(4);
+        assert!(line("stage1", &args).ends_with("--preset small --steps 4 --seed 3"));
+        assert!(line("stage3", &args).ends_with("--steps 4 --stride 4 --seed 3"));
     }
 }

@@ -31,15 +31,8 @@ pub struct PlanArgs {
     /// Candidates: the greedy plan and K − 1 sampled ones.
     #[arg(long, default_value_t = 4)]
     pub k: usize,
-    /// The gate's threshold δ_s.
-    #[arg(long, default_value_t = 0.8)]
-    pub delta_s: f32,
-    /// Never refine.
-    #[arg(long)]
-    pub no_refine: bool,
-    /// Keep a refined plan only when the score head rates it above its candidate.
-    #[arg(long, conflicts_with = "no_refine")]
-    pub refine_check: bool,
+    #[command(flatten)]
+    pub gate: crate::commands::train::GateArgs,
     /// Seed of the sampled candidates.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -130,13 +123,7 @@ pub fn picture(ex: &Explained, scene: &Scene, map: &Map) -> image::RgbImage {
 pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     let ds = Dataset::open(&args.dataset)?;
     let (scene, map) = load_scene_and_map(&ds, &args.scene)?;
-    let cfg = PlannerConfig {
-        k: args.k,
-        refine: !args.no_refine,
-        delta_s: args.delta_s,
-        refine_check: args.refine_check,
-        ..Default::default()
-    };
+    let cfg = args.gate.apply(PlannerConfig { k: args.k, ..Default::default() });
     let planner = CriticPlanner::load(&args.checkpoint, cfg)?;
     let Some(ex) = explain(&planner, &ds, &scene, &map, args.seed)? else {
         bail!("scene {}: no candidate of the actor decodes", args.scene);
@@ -153,11 +140,11 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
             .collect();
         let v = serde_json::json!({
             "scene": args.scene, "candidates": candidates, "chosen": choice.choice.index(), "refined": refined,
-            "delta_s": args.delta_s, "plan": {"poses": choice.plan, "pdms": pdms, "epdms": epdms},
+            "delta_s": args.gate.delta_s, "plan": {"poses": choice.plan, "pdms": pdms, "epdms": epdms},
         });
         println!("{v}");
     } else {
-        println!("scene {} ({} candidates, δ_s {})", args.scene, rows.len(), args.delta_s);
+        println!("scene {} ({} candidates, δ_s {})", args.scene, rows.len(), args.gate.delta_s);
         println!("{:>5}  {:<8} {:>9} {:>6} {:>6}", "cand", "source", "predicted", "PDMS", "EPDMS");
         for (i, source, score, p, e, _) in &rows {
             let mark = if *i == choice.choice.index() { " <- chosen" } else { "" };

@@ -10,6 +10,7 @@ use clap::{Args, Subcommand};
 use drivestack_pdm::evaluate::SceneSet;
 use drivestack_pdm::V2Options;
 use drivestack_scene::dataset::{fnv1a64, Dataset};
+use drivestack_train::planner::PlannerConfig;
 use drivestack_train::sample::SceneSource;
 use drivestack_train::{
     train_critic, train_rft, train_sft, Budget, CriticHooks, CriticMetrics, CriticTrainConfig, RftConfig, RftData,
@@ -53,15 +54,8 @@ pub struct CriticArgs {
     /// below override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Wall-clock budget of the heads' optimisation over all resumes (candidate planning excluded).
-    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
-    pub minutes: Option<f64>,
-    /// Number of optimiser steps.
-    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
-    pub steps: Option<u64>,
-    /// Passes over the kept observations (default 10, the paper's).
-    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
-    pub epochs: Option<f64>,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// Every this many training scenes are planned (default 2).
     #[arg(long)]
     pub stride: Option<usize>,
@@ -101,15 +95,8 @@ pub struct RftArgs {
     /// The training split.
     #[arg(long)]
     pub split: Option<String>,
-    /// Wall-clock budget of the optimisation steps over all resumes (set-up excluded).
-    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
-    pub minutes: Option<f64>,
-    /// Number of optimiser steps.
-    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
-    pub steps: Option<u64>,
-    /// Passes over the training observations.
-    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
-    pub epochs: Option<f64>,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// Peak learning rate.
     #[arg(long)]
     pub lr: Option<f64>,
@@ -169,15 +156,8 @@ pub struct SftArgs {
     /// Train against this codebook directory instead of fitting one on the training split.
     #[arg(long)]
     pub codebook: Option<PathBuf>,
-    /// Wall-clock budget of the optimisation steps over all resumes (set-up excluded).
-    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
-    pub minutes: Option<f64>,
-    /// Number of optimiser steps.
-    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
-    pub steps: Option<u64>,
-    /// Passes over the training samples.
-    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
-    pub epochs: Option<f64>,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// Data-parallel training threads (0: one per core).
     #[arg(long)]
     pub workers: Option<usize>,
@@ -228,15 +208,8 @@ pub struct EvalArgs {
     /// scored and maybe refined), with the greedy plan as a row of its own.
     #[arg(long)]
     pub k: Option<usize>,
-    /// For a critic run: the gate's threshold δ_s (a best candidate scored below it is refined).
-    #[arg(long, default_value_t = 0.8)]
-    pub delta_s: f32,
-    /// For a critic run: never refine (take the best-scored candidate as it is).
-    #[arg(long)]
-    pub no_refine: bool,
-    /// For a critic run: keep a refined plan only when the score head rates it above its candidate.
-    #[arg(long, conflicts_with = "no_refine")]
-    pub refine_check: bool,
+    #[command(flatten)]
+    pub gate: GateArgs,
     /// With --k: K sampled candidates and no greedy one.
     #[arg(long)]
     pub sample: bool,
@@ -255,6 +228,57 @@ pub struct EvalArgs {
     /// and the baselines (sweep.csv and sweep.txt in --out).
     #[arg(long, num_args = 0..=1, default_missing_value = "6", value_name = "N", conflicts_with_all = ["k", "sample", "no_refine", "best"])]
     pub sweep_k: Option<usize>,
+}
+
+/// The budget flags every training stage takes (at most one of them).
+#[derive(Debug, Args)]
+pub struct BudgetArgs {
+    /// Wall-clock budget of the optimisation steps over all resumes (set-up, and stage 3's candidate planning,
+    /// excluded).
+    #[arg(long, conflicts_with_all = ["steps", "epochs"])]
+    pub minutes: Option<f64>,
+    /// Number of optimiser steps.
+    #[arg(long, conflicts_with_all = ["minutes", "epochs"])]
+    pub steps: Option<u64>,
+    /// Passes over the training observations (stage 3: the kept ones; its default is the paper's 10).
+    #[arg(long, conflicts_with_all = ["minutes", "steps"])]
+    pub epochs: Option<f64>,
+}
+
+impl BudgetArgs {
+    /// Sets `budget` from the flag given, if any.
+    pub fn apply(&self, budget: &mut Budget) {
+        if let Some(m) = self.minutes {
+            *budget = Budget::Minutes(m);
+        }
+        if let Some(n) = self.steps {
+            *budget = Budget::Steps(n);
+        }
+        if let Some(e) = self.epochs {
+            *budget = Budget::Epochs(e);
+        }
+    }
+}
+
+/// The critic planner's gate switches, shared by `eval` and `plan`.
+#[derive(Debug, Args)]
+pub struct GateArgs {
+    /// For a critic run: the gate's threshold δ_s (a best candidate scored below it is refined).
+    #[arg(long, default_value_t = 0.8)]
+    pub delta_s: f32,
+    /// For a critic run: never refine (take the best-scored candidate as it is).
+    #[arg(long)]
+    pub no_refine: bool,
+    /// For a critic run: keep a refined plan only when the score head rates it above its candidate.
+    #[arg(long, conflicts_with = "no_refine")]
+    pub refine_check: bool,
+}
+
+impl GateArgs {
+    /// `config` with these switches.
+    pub fn apply(&self, config: PlannerConfig) -> PlannerConfig {
+        PlannerConfig { refine: !self.no_refine, delta_s: self.delta_s, refine_check: self.refine_check, ..config }
+    }
 }
 
 /// What identifies a dataset for a run: its path and its manifest's checksum.
@@ -285,15 +309,7 @@ fn resolve(args: &SftArgs) -> Result<SftConfig> {
     if let Some(v) = &args.val_split {
         cfg.data.val_split = (v != "none").then(|| v.clone());
     }
-    if let Some(m) = args.minutes {
-        cfg.budget = Budget::Minutes(m);
-    }
-    if let Some(n) = args.steps {
-        cfg.budget = Budget::Steps(n);
-    }
-    if let Some(e) = args.epochs {
-        cfg.budget = Budget::Epochs(e);
-    }
+    args.budget.apply(&mut cfg.budget);
     if let Some(w) = args.workers {
         cfg.workers = w;
     }
@@ -329,15 +345,7 @@ fn resolve_critic(args: &CriticArgs) -> Result<CriticTrainConfig> {
         }
         None => CriticTrainConfig::default(),
     };
-    if let Some(m) = args.minutes {
-        cfg.budget = Budget::Minutes(m);
-    }
-    if let Some(n) = args.steps {
-        cfg.budget = Budget::Steps(n);
-    }
-    if let Some(e) = args.epochs {
-        cfg.budget = Budget::Epochs(e);
-    }
+    args.budget.apply(&mut cfg.budget);
     if let Some(s) = args.stride {
         cfg.data.stride = s;
     }
@@ -445,15 +453,7 @@ fn resolve_rft(args: &RftArgs) -> Result<RftConfig> {
     if let Some(s) = &args.split {
         cfg.data.split = s.clone();
     }
-    if let Some(m) = args.minutes {
-        cfg.budget = Budget::Minutes(m);
-    }
-    if let Some(n) = args.steps {
-        cfg.budget = Budget::Steps(n);
-    }
-    if let Some(e) = args.epochs {
-        cfg.budget = Budget::Epochs(e);
-    }
+    args.budget.apply(&mut cfg.budget);
     if let Some(lr) = args.lr {
         cfg.schedule.lr = lr;
     }
@@ -635,12 +635,7 @@ fn sweep(
         let steps = drivestack_train::sweep::sweep_progress_steps(set.scenes.len(), max_k);
         crate::commands::score::progress_bar(steps, "sweeping K")
     };
-    let planner = drivestack_train::planner::PlannerConfig {
-        delta_s: args.delta_s,
-        temperature: args.temperature,
-        refine_check: args.refine_check,
-        ..Default::default()
-    };
+    let planner = args.gate.apply(PlannerConfig { temperature: args.temperature, ..Default::default() });
     let inputs = drivestack_train::eval::EvalInputs {
         set,
         train,
@@ -698,7 +693,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     let checkpoint =
         if args.best { drivestack_train::eval::best_checkpoint(&args.checkpoint)? } else { args.checkpoint.clone() };
     let critic = drivestack_train::planner::is_critic_run(&checkpoint);
-    let k = args.k.unwrap_or(if critic { drivestack_train::planner::PlannerConfig::default().k } else { 1 });
+    let k = args.k.unwrap_or(if critic { PlannerConfig::default().k } else { 1 });
     // `--k 1` alone is the greedy plan; `--k 0` reaches the library's check and is refused there.
     let candidates = (k != 1 || args.sample || critic).then_some(drivestack_train::eval::CandidateOptions {
         k,
@@ -717,14 +712,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
     if let Some(max_k) = args.sweep_k {
         return sweep(args, &checkpoint, &set, &train, &ds, max_k, opts);
     }
-    let planner = drivestack_train::planner::PlannerConfig {
-        k,
-        refine: !args.no_refine,
-        refine_check: args.refine_check,
-        delta_s: args.delta_s,
-        temperature: args.temperature,
-        ..Default::default()
-    };
+    let planner = args.gate.apply(PlannerConfig { k, temperature: args.temperature, ..Default::default() });
     let inputs = drivestack_train::eval::EvalInputs {
         set: &set,
         train: &train,
@@ -776,7 +764,7 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
                 greedy,
                 report.choices.len() - greedy - refined,
                 refined,
-                args.delta_s
+                args.gate.delta_s
             );
         }
         let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
