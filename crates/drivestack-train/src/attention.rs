@@ -113,22 +113,15 @@ pub fn camera_attention(
         CameraAttention { weights, grid_w, grid_h }
     };
     let [photo, teacher] = sums;
-    let to_image = |i: &drivestack_model::actor::ChwImage| {
-        let (w, h) = (i.width, i.height);
-        RgbImage::from_fn(w as u32, h as u32, |x, y| {
-            let at = |ch: usize| i.data[ch * w * h + y as usize * w + x as usize];
-            image::Rgb([at(0), at(1), at(2)])
-        })
-    };
     let teacher_image = obs
         .raster_front
         .as_ref()
-        .map(to_image)
+        .map(drivestack_model::actor::ChwImage::to_rgb)
         .ok_or_else(|| TrainError::Input("the paired pass has no teacher".into()))?;
     Ok(Some(AttentionPair {
         photo: normalised(photo),
         teacher: normalised(teacher),
-        photo_image: to_image(&obs.front),
+        photo_image: obs.front.to_rgb(),
         teacher_image,
     }))
 }

@@ -54,6 +54,15 @@ impl ChwImage {
         }
         ChwImage { width: w, height: h, data }
     }
+
+    /// Back to an `image` crate RGB image (the inverse of [`ChwImage::from_rgb`]).
+    pub fn to_rgb(&self) -> image::RgbImage {
+        let (w, h) = (self.width, self.height);
+        image::RgbImage::from_fn(w as u32, h as u32, |x, y| {
+            let at = |c: usize| self.data[c * w * h + y as usize * w + x as usize];
+            image::Rgb([at(0), at(1), at(2)])
+        })
+    }
 }
 
 /// One observation.
@@ -843,6 +852,14 @@ pub fn action_cross_entropy(logits: Tensor<3>, targets: &[Vec<u32>]) -> Tensor<1
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_chw_image_goes_back_to_the_rgb_image_it_came_from() {
+        let img = image::RgbImage::from_fn(5, 3, |x, y| image::Rgb([x as u8, 10 + y as u8, (x * y) as u8]));
+        let chw = super::ChwImage::from_rgb(&img);
+        assert_eq!(chw.data[..5], [0, 1, 2, 3, 4], "channel-major: the red row first");
+        assert_eq!(chw.to_rgb(), img);
+    }
     use super::splice;
     use crate::cpu_device;
     use burn::tensor::{Tensor, TensorData};

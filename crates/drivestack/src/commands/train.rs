@@ -230,6 +230,26 @@ pub struct EvalArgs {
     pub sweep_k: Option<usize>,
 }
 
+/// A training verb's progress bar: a per-mille bar with its message, hidden under `--json`.
+fn stage_bar(json: bool) -> ProgressBar {
+    let bar = if json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// The scenes of a training verb's split `split` of `ds` (opened from `dir`); an empty split is an error naming
+/// it.
+fn training_split(ds: &Dataset, dir: &Path, split: &str) -> Result<SceneSet> {
+    let set = SceneSet::load(ds, Some(split)).map_err(anyhow::Error::msg)?;
+    if set.scenes.is_empty() {
+        bail!("{}: split `{split}` has no scenes", dir.display());
+    }
+    Ok(set)
+}
+
 /// The budget flags every training stage takes (at most one of them).
 #[derive(Debug, Args)]
 pub struct BudgetArgs {
@@ -370,21 +390,14 @@ fn resolve_critic(args: &CriticArgs) -> Result<CriticTrainConfig> {
 fn critic(args: &CriticArgs) -> Result<ExitCode> {
     let cfg = resolve_critic(args)?;
     let ds = Dataset::open(&args.dataset)?;
-    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
-    if train.scenes.is_empty() {
-        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
-    }
+    let train = training_split(&ds, &args.dataset, &cfg.data.split)?;
     let src = SceneSource {
         scenes: &train.scenes,
         maps: &train.maps,
         world_seed: ds.manifest().seed,
         images: Some(ds.dir()),
     };
-    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = stage_bar(args.json);
     let json = args.json;
     let on_data = |done: usize, total: usize| {
         bar.set_position((1000 * done / total.max(1)) as u64);
@@ -487,10 +500,7 @@ fn resolve_rft(args: &RftArgs) -> Result<RftConfig> {
 fn rft(args: &RftArgs) -> Result<ExitCode> {
     let cfg = resolve_rft(args)?;
     let ds = Dataset::open(&args.dataset)?;
-    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
-    if train.scenes.is_empty() {
-        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
-    }
+    let train = training_split(&ds, &args.dataset, &cfg.data.split)?;
     let data = RftData {
         train: SceneSource {
             scenes: &train.scenes,
@@ -500,11 +510,7 @@ fn rft(args: &RftArgs) -> Result<ExitCode> {
         },
         identity: identity(&args.dataset)?,
     };
-    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = stage_bar(args.json);
     let json = args.json;
     let on_step = |m: &RftMetrics, progress: f64| {
         if json {
@@ -556,10 +562,7 @@ fn sft(args: &SftArgs) -> Result<ExitCode> {
     let cfg = resolve(args)?;
     let ds = Dataset::open(&args.dataset)?;
     let seed = ds.manifest().seed;
-    let train = SceneSet::load(&ds, Some(&cfg.data.split)).map_err(anyhow::Error::msg)?;
-    if train.scenes.is_empty() {
-        bail!("{}: split `{}` has no scenes", args.dataset.display(), cfg.data.split);
-    }
+    let train = training_split(&ds, &args.dataset, &cfg.data.split)?;
     let val = match &cfg.data.val_split {
         Some(v) if ds.splits().any(|s| s == v) => Some(SceneSet::load(&ds, Some(v)).map_err(anyhow::Error::msg)?),
         _ => None,
@@ -575,11 +578,7 @@ fn sft(args: &SftArgs) -> Result<ExitCode> {
         identity: identity(&args.dataset)?,
         codebook: args.codebook.clone(),
     };
-    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = stage_bar(args.json);
     let json = args.json;
     let on_step = |m: &StepMetrics, progress: f64| {
         if json {
