@@ -172,6 +172,10 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
             args.out.display(),
             t.elapsed().as_secs_f64()
         );
+        println!(
+            "expert safety counters: {} ego collisions, {} steps off the drivable area, {} red-light entries; {} collisions between other agents",
+            violations.ego_collisions, violations.ego_off_drivable, violations.ego_red_light_entries, violations.agent_collisions
+        );
         if !images.is_none() {
             let rate = if write_s > 0.0 { counts.written as f64 / write_s } else { 0.0 };
             println!(
