@@ -7,7 +7,7 @@ use burn::tensor::{activation, Bool, Device, Tensor, TensorData};
 
 use crate::config::TextConfig;
 use crate::error::Result;
-use crate::layers::{apply_rotary, Dense, RmsNorm};
+use crate::layers::{apply_rotary, silu_mul, Dense, RmsNorm};
 use crate::trace::Trace;
 use crate::weights::{HostTensor, WeightMap};
 
@@ -222,9 +222,7 @@ impl DecoderLayer {
         let attn = self.o_proj.forward(a);
         let h = h + attn.clone();
         let x = self.post_attention_layernorm.forward(h.clone());
-        let mlp = self
-            .down_proj
-            .forward(activation::silu(self.gate_proj.forward(x.clone())) * self.up_proj.forward(x.clone()));
+        let mlp = self.down_proj.forward(silu_mul(self.gate_proj.forward(x.clone()), self.up_proj.forward(x.clone())));
         if let Some(t) = trace {
             t.put(format!("text.layer.{i}.self_attn"), &attn);
             t.put(format!("text.layer.{i}.post_attention_layernorm"), &x);
