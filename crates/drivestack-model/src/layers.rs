@@ -199,44 +199,9 @@ pub fn rotate_half<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::cat(vec![x2.neg(), x1], D - 1)
 }
 
-/// `x * cos + rotate_half(x) * sin` (NeoX convention); `cos`/`sin` broadcast against `x`. Outside autodiff one
-/// fused pass over `x`'s rows, spread over the thread pool (five serial burn ops otherwise).
+/// `x * cos + rotate_half(x) * sin` (NeoX convention); `cos`/`sin` broadcast against `x`.
 pub fn apply_rotary<const D: usize>(x: Tensor<D>, cos: Tensor<D>, sin: Tensor<D>) -> Tensor<D> {
-    let (xd, cd) = (x.dims(), cos.dims());
-    let hd = xd[D - 1];
-    let broadcasts = (0..D).all(|i| cd[i] == xd[i] || (cd[i] == 1 && i + 1 < D));
-    if x.is_autodiff() || cos.is_autodiff() || !broadcasts || sin.dims() != cd || hd % 2 != 0 || hd == 0 {
-        return x.clone() * cos + rotate_half(x) * sin;
-    }
-    // Offsets of each row's cos/sin row: stride 0 along broadcast axes.
-    let mut strides = [0usize; D];
-    let mut acc = hd;
-    for i in (0..D - 1).rev() {
-        strides[i] = if cd[i] == 1 { 0 } else { acc };
-        acc *= cd[i];
-    }
-    let (c, s) = (host_values(cos), host_values(sin));
-    let (dims, device) = (xd, x.device());
-    let mut v = host_values(x);
-    let half = hd / 2;
-    let rows = (FUSED_CHUNK / hd).max(1);
-    v.par_chunks_mut(rows * hd).enumerate().for_each(|(chunk, block)| {
-        for (k, row) in block.chunks_mut(hd).enumerate() {
-            let (mut r, mut off) = (chunk * rows + k, 0);
-            for i in (0..D - 1).rev() {
-                off += (r % xd[i]) * strides[i];
-                r /= xd[i];
-            }
-            let (cr, sr) = (&c[off..off + hd], &s[off..off + hd]);
-            let (a, b) = row.split_at_mut(half);
-            for j in 0..half {
-                let (x1, x2) = (a[j], b[j]);
-                a[j] = x1 * cr[j] - x2 * sr[j];
-                b[j] = x2 * cr[j + half] + x1 * sr[j + half];
-            }
-        }
-    });
-    Tensor::from_data(TensorData::new(v, dims), &device)
+    x.clone() * cos + rotate_half(x) * sin
 }
 
 /// A float tensor from host values.
@@ -312,26 +277,6 @@ mod tests {
         let ms = x[..d].iter().map(|&a| (a as f64).powi(2)).sum::<f64>() / d as f64;
         let want = x[0] as f64 / (ms + 1e-6).sqrt() * w[0] as f64;
         assert!((rf[0] as f64 - want).abs() < 1e-5, "{} vs {want}", rf[0]);
-    }
-
-    /// The fused rotary embedding equals the composed one, with cos/sin broadcast over a middle axis.
-    #[test]
-    fn fused_rotary_matches_the_composed_one() {
-        let (plain, ad) = (crate::cpu_device(), crate::cpu_device().autodiff());
-        let (n, h, hd) = (37, 3, 16);
-        let (x, c, s) = (values(n * h * hd, 1), values(n * hd, 2), values(n * hd, 4));
-        let run = |dev: &Device| {
-            let x = Tensor::<3>::from_data(TensorData::new(x.clone(), [n, h, hd]), dev);
-            let c = Tensor::<3>::from_data(TensorData::new(c.clone(), [n, 1, hd]), dev);
-            let s = Tensor::<3>::from_data(TensorData::new(s.clone(), [n, 1, hd]), dev);
-            host(apply_rotary(x, c, s))
-        };
-        let (f, a) = (run(&plain), run(&ad));
-        assert!(max_diff(&f, &a) < 1e-4, "{}", max_diff(&f, &a));
-        // Row (position 5, head 2), element 3 by hand: x1·cos − x2·sin.
-        let (base, cb) = ((5 * h + 2) * hd, 5 * hd);
-        let want = x[base + 3] * c[cb + 3] - x[base + 3 + hd / 2] * s[cb + 3];
-        assert!((f[base + 3] - want).abs() < 1e-4, "{} vs {want}", f[base + 3]);
     }
 
     /// Under autodiff the gradient still flows through GELU: d/dx GELU(0) = 0.5.
