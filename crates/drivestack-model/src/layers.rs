@@ -59,7 +59,7 @@ impl RmsNorm {
 
     /// Normalises over the last axis.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        if !x.is_autodiff() && self.weight.val().dims()[0] == x.dims()[D - 1] {
+        if host_fusable(&x) && self.weight.val().dims()[0] == x.dims()[D - 1] {
             let (w, eps) = (host_values(self.weight.val()), self.eps);
             return fused_rows(x, |r| {
                 let ms = r.iter().map(|&a| a as f64 * a as f64).sum::<f64>() / r.len() as f64;
@@ -101,7 +101,7 @@ impl LayerNorm {
 
     /// Normalises over the last axis.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        if !x.is_autodiff() && self.weight.val().dims()[0] == x.dims()[D - 1] {
+        if host_fusable(&x) && self.weight.val().dims()[0] == x.dims()[D - 1] {
             let (w, b, eps) = (host_values(self.weight.val()), host_values(self.bias.val()), self.eps);
             return fused_rows(x, |r| {
                 let n = r.len() as f64;
@@ -130,10 +130,10 @@ const TWO_SQRT_2_OVER_PI: f32 = 1.595_769_2;
 
 /// `gelu_pytorch_tanh`: `0.5 x (1 + tanh(√(2/π)(x + 0.044715 x³)))`, computed as the identical
 /// `x · σ(2√(2/π)(x + 0.044715 x³))`: one `exp` per element where burn's `gelu_approximate` takes a `powf` and a
-/// `tanh` (a fifth of the small model's prefill went there). Outside autodiff it runs as one fused pass over
+/// `tanh` (a fifth of the small model's prefill went there). On the CPU outside autodiff it runs as one fused pass over
 /// the elements, split across the thread pool ([`fused_map`]); under autodiff as burn ops, so gradients flow.
 pub fn gelu_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    if !x.is_autodiff() {
+    if host_fusable(&x) {
         return fused_map(x, |v| v / (1.0 + (-TWO_SQRT_2_OVER_PI * (v + 0.044715 * v * v * v)).exp()));
     }
     let cube = x.clone() * x.clone() * x.clone();
@@ -143,7 +143,7 @@ pub fn gelu_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 
 /// SwiGLU's gate, `silu(gate) · up` (Qwen3's MLP), fused and split across the thread pool outside autodiff.
 pub fn silu_mul<const D: usize>(gate: Tensor<D>, up: Tensor<D>) -> Tensor<D> {
-    if gate.is_autodiff() || up.is_autodiff() || gate.dims() != up.dims() {
+    if !host_fusable(&gate) || !host_fusable(&up) || gate.dims() != up.dims() {
         return activation::silu(gate) * up;
     }
     let (dims, device) = (gate.dims(), gate.device());
@@ -154,6 +154,12 @@ pub fn silu_mul<const D: usize>(gate: Tensor<D>, up: Tensor<D>) -> Tensor<D> {
         }
     });
     Tensor::from_data(TensorData::new(g, dims), &device)
+}
+
+/// Whether the fused host passes apply: a CPU (burn-flex) tensor outside autodiff. On a GPU they would copy the
+/// tensor to the host and back, under autodiff they would cut the graph.
+fn host_fusable<const D: usize>(x: &Tensor<D>) -> bool {
+    !x.is_autodiff() && x.device() == crate::cpu_device()
 }
 
 /// Elements per task of the fused element-wise passes (64 KiB of f32: large enough that a task outweighs its
@@ -245,7 +251,7 @@ mod tests {
             .collect();
         let swiglu_ref: Vec<f32> =
             g.iter().zip(&u).map(|(&a, &b)| (a as f64 / (1.0 + (-a as f64).exp()) * b as f64) as f32).collect();
-        assert!(!t(&g, &plain).is_autodiff() && t(&g, &ad).is_autodiff());
+        assert!(host_fusable(&t(&g, &plain)) && !host_fusable(&t(&g, &ad)));
         for d in [&plain, &ad] {
             assert!(max_diff(&host(gelu_tanh(t(&g, d))), &gelu_ref) < 2e-6);
             assert!(max_diff(&host(silu_mul(t(&g, d), t(&u, d))), &swiglu_ref) < 2e-5);
