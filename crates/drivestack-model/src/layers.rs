@@ -146,14 +146,12 @@ pub fn silu_mul<const D: usize>(gate: Tensor<D>, up: Tensor<D>) -> Tensor<D> {
     if !host_fusable(&gate) || !host_fusable(&up) || gate.dims() != up.dims() {
         return activation::silu(gate) * up;
     }
-    let (dims, device) = (gate.dims(), gate.device());
-    let (mut g, u) = (host_values(gate), host_values(up));
-    g.par_chunks_mut(FUSED_CHUNK).zip(u.par_chunks(FUSED_CHUNK)).for_each(|(g, u)| {
-        for (a, b) in g.iter_mut().zip(u) {
-            *a = *a / (1.0 + (-*a).exp()) * b;
-        }
-    });
-    Tensor::from_data(TensorData::new(g, dims), &device)
+    let u = host_values(up);
+    on_host(gate, |g| {
+        g.par_chunks_mut(FUSED_CHUNK).zip(u.par_chunks(FUSED_CHUNK)).for_each(|(g, u)| {
+            g.iter_mut().zip(u).for_each(|(a, b)| *a = *a / (1.0 + (-*a).exp()) * b);
+        })
+    })
 }
 
 /// Whether the fused host passes apply: a CPU (burn-flex) tensor outside autodiff. On a GPU they would copy the
@@ -171,25 +169,28 @@ fn host_values<const D: usize>(x: Tensor<D>) -> Vec<f32> {
     x.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 data after convert")
 }
 
+/// `x`'s values changed in place by `f` on the host, back as a tensor of the same shape and device (a new leaf):
+/// the one round trip every fused pass makes.
+fn on_host<const D: usize>(x: Tensor<D>, f: impl FnOnce(&mut [f32])) -> Tensor<D> {
+    let (dims, device) = (x.dims(), x.device());
+    let mut v = host_values(x);
+    f(&mut v);
+    Tensor::from_data(TensorData::new(v, dims), &device)
+}
+
 /// `f` applied to every row of the last axis in place, rows spread over the current thread pool (the fused
 /// normalisations; see [`fused_map`]). For tensors outside autodiff only.
 pub fn fused_rows<const D: usize>(x: Tensor<D>, f: impl Fn(&mut [f32]) + Sync) -> Tensor<D> {
-    let (dims, device) = (x.dims(), x.device());
-    let d = dims[D - 1].max(1);
-    let mut v = host_values(x);
+    let d = x.dims()[D - 1].max(1);
     let rows = (FUSED_CHUNK / d).max(1);
-    v.par_chunks_mut(rows * d).for_each(|c| c.chunks_mut(d).for_each(&f));
-    Tensor::from_data(TensorData::new(v, dims), &device)
+    on_host(x, |v| v.par_chunks_mut(rows * d).for_each(|c| c.chunks_mut(d).for_each(&f)))
 }
 
 /// `f` applied to every element in one pass, chunks spread over the current thread pool: burn-flex runs each
 /// element-wise op as a serial scalar loop, so a chain of them is what kept a second thread from helping the
 /// prefill. For tensors outside autodiff only (the result is a new leaf).
 pub fn fused_map<const D: usize>(x: Tensor<D>, f: impl Fn(f32) -> f32 + Sync) -> Tensor<D> {
-    let (dims, device) = (x.dims(), x.device());
-    let mut v = host_values(x);
-    v.par_chunks_mut(FUSED_CHUNK).for_each(|c| c.iter_mut().for_each(|e| *e = f(*e)));
-    Tensor::from_data(TensorData::new(v, dims), &device)
+    on_host(x, |v| v.par_chunks_mut(FUSED_CHUNK).for_each(|c| c.iter_mut().for_each(|e| *e = f(*e))))
 }
 
 /// Exact GELU `0.5 x (1 + erf(x/√2))` (PyTorch `nn.GELU()`).
@@ -285,13 +286,20 @@ mod tests {
         assert!((rf[0] as f64 - want).abs() < 1e-5, "{} vs {want}", rf[0]);
     }
 
-    /// Under autodiff the gradient still flows through GELU: d/dx GELU(0) = 0.5.
+    /// Under autodiff the gradient flows through GELU and is GELU-tanh's derivative (f64 by hand) at several
+    /// points: 0.5 at 0, 1.083 at 1, -0.128 at -1.5 (SiLU's would be 0.928 and -0.041 there).
     #[test]
     fn gelu_keeps_its_gradient_under_autodiff() {
         let device = crate::cpu_device().autodiff();
-        let x = Tensor::<1>::from_data(TensorData::new(vec![0.0f32], [1]), &device).require_grad();
+        let xs = [0.0f32, 1.0, -1.5, 2.5];
+        let x = Tensor::<1>::from_data(TensorData::new(xs.to_vec(), [4]), &device).require_grad();
         let grads = gelu_tanh(x.clone()).sum().backward();
         let g = host(x.grad(&grads).expect("a gradient"));
-        assert!((g[0] - 0.5).abs() < 1e-6, "{g:?}");
+        let c = (2.0 / std::f64::consts::PI).sqrt();
+        for (x, g) in xs.iter().map(|&x| x as f64).zip(g) {
+            let th = (c * (x + 0.044715 * x * x * x)).tanh();
+            let want = 0.5 * (1.0 + th) + 0.5 * x * (1.0 - th * th) * c * (1.0 + 3.0 * 0.044715 * x * x);
+            assert!((g as f64 - want).abs() < 1e-5, "at {x}: {g} vs {want}");
+        }
     }
 }

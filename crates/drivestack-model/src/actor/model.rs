@@ -852,6 +852,9 @@ pub fn action_cross_entropy(logits: Tensor<3>, targets: &[Vec<u32>]) -> Tensor<1
 
 #[cfg(test)]
 mod tests {
+    use super::splice;
+    use crate::cpu_device;
+    use burn::tensor::{Tensor, TensorData};
 
     #[test]
     fn a_chw_image_goes_back_to_the_rgb_image_it_came_from() {
@@ -860,9 +863,6 @@ mod tests {
         assert_eq!(chw.data[..5], [0, 1, 2, 3, 4], "channel-major: the red row first");
         assert_eq!(chw.to_rgb(), img);
     }
-    use super::splice;
-    use crate::cpu_device;
-    use burn::tensor::{Tensor, TensorData};
 
     fn rows(values: &[f32]) -> Tensor<3> {
         Tensor::from_data(TensorData::new(values.to_vec(), [1, values.len(), 1]), &cpu_device())
