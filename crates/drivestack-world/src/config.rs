@@ -17,7 +17,7 @@
 //!
 //! [split]
 //! val = 0.1
-//! test = 0.12
+//! test = 0.2
 //!
 //! [events]                  # situations staged near the ego, each a rate per simulated minute
 //! blocked_lane_per_min = 4.0
@@ -25,7 +25,7 @@
 //! lead_braking_per_min = 4.0
 //! cut_in_per_min = 4.0
 //! pedestrian_step_out_per_min = 4.0
-//! min_gap_s = 4.0
+//! min_gap_s = 2.5
 //!
 //! [filter]                  # the navtest-style scene filter (see `filter`)
 //! train = false
@@ -102,12 +102,13 @@ pub struct EventConfig {
     /// The vehicle ahead of the ego in its lane brakes at 3.5–5 m/s² for 1.5–3 s (default 4 per minute).
     pub lead_braking_per_min: f64,
     /// A vehicle in the next lane ahead of the ego (an existing one, or one placed 72 m ahead and slower)
-    /// cuts into its lane once the ego is 3–18 m behind it (default 4 per minute).
+    /// cuts into its lane once the ego is 3–22 m behind it (default 4 per minute).
     pub cut_in_per_min: f64,
     /// A pedestrian steps onto the road 25–45 m ahead of the ego away from any crosswalk, half of them from
     /// between parked cars (default 4 per minute).
     pub pedestrian_step_out_per_min: f64,
-    /// Seconds after a staged event starts before the next may start (default 4).
+    /// Seconds after a staged event starts before the next may start (default 2.5: places to stage are
+    /// scarce, a wider gap lost most of them).
     pub min_gap_s: f64,
 }
 
@@ -141,7 +142,7 @@ impl Default for EventConfig {
             lead_braking_per_min: 4.0,
             cut_in_per_min: 4.0,
             pedestrian_step_out_per_min: 4.0,
-            min_gap_s: 4.0,
+            min_gap_s: 2.5,
         }
     }
 }
@@ -216,8 +217,9 @@ pub struct TrafficConfig {
 pub struct SplitConfig {
     /// Default 0.1. With three logs or more, at least one log is validation.
     pub val: f64,
-    /// Default 0.12 (6 of 50 logs, so that the filtered test split holds 100 scenes or more; 5 logs kept as
-    /// few as 98). With three logs or more, at least one log is test.
+    /// Default 0.2 (10 of 50 logs: about 200 scenes after the filter, so that each situation's share of the
+    /// test split does not hang on one or two logs, as it did with 6). With three logs or more, at least one
+    /// log is test.
     pub test: f64,
 }
 
@@ -251,7 +253,7 @@ impl Default for TrafficConfig {
 
 impl Default for SplitConfig {
     fn default() -> Self {
-        Self { val: 0.1, test: 0.12 }
+        Self { val: 0.1, test: 0.2 }
     }
 }
 

@@ -8,7 +8,7 @@
 use crate::motion::{
     lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
 };
-use crate::simmap::{off_tracking, path_pose, project, SimMap};
+use crate::simmap::{path_pose, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -438,25 +438,21 @@ impl RuleBasedExpert {
         let front = self.s + PACIFICA.front_length;
         let rear = self.s - PACIFICA.rear_length;
         // The rear axle follows the baseline; on a curve the front corners leave it on the outside by about
-        // front_length²/(2R).
-        let (ot_left, ot_right) = off_tracking(map, &self.path, PACIFICA.front_length);
+        // front_length²/(2R) (`reach`).
         let hw = PACIFICA.width / 2.0 + 0.45;
         let corridor = Corridor {
             front,
             rear,
             lookahead: (v * 4.0 + 25.0).clamp(30.0, 80.0),
-            lat_lo: self.lat.min(0.0) - hw - ot_right,
-            lat_hi: self.lat.max(0.0) + hw + ot_left,
+            lat_lo: self.lat.min(0.0) - hw,
+            lat_hi: self.lat.max(0.0) + hw,
+            reach: PACIFICA.front_length,
         };
         let mut hit = nearest_in_corridor(map, &self.path, &corridor, EGO_ID, view.bodies.iter(), origin);
         if let Some(h) = hit {
             if self.try_pass(view, h) {
                 self.plan(view);
-                let corridor = Corridor {
-                    lat_lo: self.lat.min(0.0) - hw - ot_right,
-                    lat_hi: self.lat.max(0.0) + hw + ot_left,
-                    ..corridor
-                };
+                let corridor = Corridor { lat_lo: self.lat.min(0.0) - hw, lat_hi: self.lat.max(0.0) + hw, ..corridor };
                 hit = nearest_in_corridor(map, &self.path, &corridor, EGO_ID, view.bodies.iter(), origin);
             }
         }

@@ -37,6 +37,11 @@ pub struct EventCounts {
 }
 
 impl EventCounts {
+    /// The counts in [`KINDS`] order.
+    fn by_kind(&self) -> [u32; 5] {
+        [self.blocked_lane, self.cyclist, self.lead_braking, self.cut_in, self.pedestrian_step_out]
+    }
+
     pub fn add(&mut self, o: &EventCounts) {
         self.blocked_lane += o.blocked_lane;
         self.cyclist += o.cyclist;
@@ -127,9 +132,12 @@ impl Sim<'_> {
                 d
             }
         };
-        // The kinds that are due, the longest-waiting first.
+        // The kinds that are due, the least staged in this log first (then the longest-waiting): places to
+        // stage are scarcer than due events, and the kinds with the easiest conditions would otherwise take
+        // most of them.
+        let staged = self.events.counts.by_kind();
         let mut order: Vec<usize> = (0..KINDS.len()).filter(|k| due[*k] <= self.t).collect();
-        order.sort_by(|a, b| due[*a].total_cmp(&due[*b]));
+        order.sort_by(|a, b| staged[*a].cmp(&staged[*b]).then(due[*a].total_cmp(&due[*b])));
         for k in order {
             let kind = KINDS[k];
             let started = match kind {
@@ -207,7 +215,7 @@ impl Sim<'_> {
         }
         let front = e.s + PACIFICA.front_length;
         // Beyond the recorded radius where the lane is long enough, never closer than the ego can stop.
-        let room = piece.length - 35.0 - front;
+        let room = piece.length - 25.0 - front;
         let need = e.v * e.v / (2.0 * 2.5) + 2.0 * e.v + 25.0;
         if room < need.max(40.0) {
             return false;
@@ -259,7 +267,7 @@ impl Sim<'_> {
     fn stage_cyclist(&mut self) -> bool {
         let Some(e) = self.ego_lane() else { return false };
         let piece = self.map.p(e.lane);
-        if piece.right.is_some() || e.v < 3.0 {
+        if piece.right.is_some() || e.v < 2.0 {
             return false;
         }
         let front = e.s + PACIFICA.front_length;
@@ -317,7 +325,7 @@ impl Sim<'_> {
     /// slower one further ahead does so once the ego has come up behind it.
     fn stage_cut_in(&mut self) -> bool {
         let Some(e) = self.ego_lane() else { return false };
-        if e.v < 4.0 {
+        if e.v < 2.5 {
             return false;
         }
         let piece = self.map.p(e.lane);
@@ -333,7 +341,12 @@ impl Sim<'_> {
             }
             let q = project(piece, v.pose.position());
             let ahead = q.station - v.length / 2.0 - front;
-            let fits = (2.0..60.0).contains(&ahead) && v.v > 3.0;
+            // Close ahead already, or further ahead and slower (the ego comes up behind it), or beside or
+            // behind and faster (it overtakes the ego first): each reaches the cut-in window of `try_cut_in`.
+            let fits = v.v > 3.0
+                && ((2.0..22.0).contains(&ahead)
+                    || ((22.0..60.0).contains(&ahead) && v.v < e.v - 1.0)
+                    || ((-25.0..2.0).contains(&ahead) && v.v > e.v + 1.0));
             if fits && best.is_none_or(|b| ahead < b.1) {
                 best = Some((i, ahead));
             }
@@ -374,7 +387,7 @@ impl Sim<'_> {
         true
     }
 
-    /// Called for a vehicle with a staged cut-in: starts the lane change once the ego's front is 3–18 m behind
+    /// Called for a vehicle with a staged cut-in: starts the lane change once the ego's front is 3–22 m behind
     /// its rear (and the lane ahead of it is free), gives up at the deadline.
     pub(crate) fn try_cut_in(&self, veh: &crate::sim::Vehicle, bodies: &[Body]) -> Option<(MapId, f64, f64)> {
         let (lane, deadline) = veh.cut_in?;
@@ -386,7 +399,7 @@ impl Sim<'_> {
         let q = project(piece, veh.pose.position());
         let qe = project(piece, ego.state.pose.position());
         let gap = (q.station - veh.length / 2.0) - (qe.station + PACIFICA.front_length);
-        if qe.lateral.abs() > 1.0 || !(3.0..18.0).contains(&gap) {
+        if qe.lateral.abs() > 1.0 || !(3.0..22.0).contains(&gap) {
             return None;
         }
         // The ego must be able to brake behind it at 4 m/s²; everybody else keeps the usual gap check.

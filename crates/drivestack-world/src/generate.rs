@@ -4,6 +4,7 @@
 
 use crate::config::{ConfigError, ExpertKind, WorldConfig};
 use crate::ego::{EgoDriver, EgoState, RuleBasedExpert};
+use crate::events::EventCounts;
 use crate::pdm_expert::PdmClosedExpert;
 use crate::roadnet::{self, GeneratedMap, MapConfigError};
 use crate::scenes::{cut_scenes, record_frame, FrameInfo};
@@ -73,6 +74,15 @@ impl World {
             v.add(&l.violations);
         }
         v
+    }
+
+    /// The situations staged near the ego ([`crate::EventConfig`]), summed over logs.
+    pub fn events(&self) -> EventCounts {
+        let mut e = EventCounts::default();
+        for l in &self.logs {
+            e.add(&l.events);
+        }
+        e
     }
 }
 

@@ -1,7 +1,7 @@
 //! Longitudinal motion along a path of pieces: the Intelligent Driver Model and the search for the nearest
 //! obstacle in a path's corridor.
 
-use crate::simmap::{project, SimMap};
+use crate::simmap::{piece_off_tracking, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::{AgentKind, MapId, OrientedBox, Point2, Pose2};
 
@@ -81,6 +81,9 @@ pub(crate) struct Corridor {
     pub lookahead: f64,
     pub lat_lo: f64,
     pub lat_hi: f64,
+    /// How far the mover's corners reach ahead of its reference point: on a curved piece the corridor widens
+    /// on the outside by the off-tracking this gives ([`piece_off_tracking`]).
+    pub reach: f64,
 }
 
 /// The nearest body in the corridor (by gap along the path), ignoring `me`.
@@ -151,7 +154,8 @@ fn locate(map: &SimMap, path: &[MapId], c: &Corridor, b: &Body, p: Point2) -> Op
         let (s, co) = dth.sin_cos();
         let half_lat = (b.length / 2.0 * s).abs() + (b.width / 2.0 * co).abs();
         let half_lon = (b.length / 2.0 * co).abs() + (b.width / 2.0 * s).abs();
-        if q.lateral + half_lat < c.lat_lo || q.lateral - half_lat > c.lat_hi {
+        let (extra_left, extra_right) = piece_off_tracking(piece, c.reach);
+        if q.lateral + half_lat < c.lat_lo - extra_right || q.lateral - half_lat > c.lat_hi + extra_left {
             continue;
         }
         let station = start + q.station;

@@ -444,25 +444,22 @@ pub(crate) fn remaining(map: &SimMap, path: &[MapId], s: f64) -> f64 {
     path.iter().map(|id| map.p(*id).length).sum::<f64>() - s
 }
 
-/// How far a body's corners leave the baseline on the outside of the tightest turn among a path's first
-/// pieces: `(reach²) / (2R)` for a body reaching `reach` metres ahead of (or around) its reference point.
-/// Returns (extra on the left, extra on the right).
-pub(crate) fn off_tracking(map: &SimMap, path: &[MapId], reach: f64) -> (f64, f64) {
-    let (mut left, mut right) = (0.0f64, 0.0f64);
-    for id in path.iter().take(3) {
-        let p = map.p(*id);
-        if p.curve_sign == 0.0 || !p.min_radius.is_finite() {
-            continue;
-        }
-        let extra = (reach * reach / (2.0 * p.min_radius.max(1.0))).min(2.0);
-        // The outside of a left turn is its right side.
-        if p.curve_sign > 0.0 {
-            right = right.max(extra);
-        } else {
-            left = left.max(extra);
-        }
+/// How far a body's corners leave a piece's baseline on the outside of its tightest turn: `reach² / (2R)`
+/// (at most 2 m) for a body reaching `reach` metres ahead of (or around) its reference point. Returns (extra
+/// on the left, extra on the right). Applied per piece, to bodies on the curve itself: widening a whole
+/// corridor for a turn further along its path made movers see shoulder objects and sidewalk walkers beside a
+/// straight lane as obstacles, and stop behind them for good.
+pub(crate) fn piece_off_tracking(p: &Piece, reach: f64) -> (f64, f64) {
+    if p.curve_sign == 0.0 || !p.min_radius.is_finite() {
+        return (0.0, 0.0);
     }
-    (left, right)
+    let extra = (reach * reach / (2.0 * p.min_radius.max(1.0))).min(2.0);
+    // The outside of a left turn is its right side.
+    if p.curve_sign > 0.0 {
+        (0.0, extra)
+    } else {
+        (extra, 0.0)
+    }
 }
 
 /// Vertex stride of the coarse pass of [`coarse_to_fine`].

@@ -4,7 +4,7 @@
 
 use crate::motion::{lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Idm, EGO_ID};
 use crate::sim::{vehicle_body, Approach, EgoIntent, LaneChange, PedMode, Pedestrian, Sim, StaticObject, Vehicle, DT};
-use crate::simmap::{off_tracking, path_pose, project, remaining};
+use crate::simmap::{path_pose, project, remaining};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{AgentKind, LightState, MapId, Point2, Pose2, PACIFICA};
@@ -192,15 +192,16 @@ impl Sim<'_> {
         self.extend_path(&mut veh);
         let origin = veh.pose.position();
         let v = veh.v;
-        // On a curve the box's front and rear corners leave the baseline on the outside by about (L/2)²/(2R).
-        let (ot_left, ot_right) = off_tracking(map, &veh.path, veh.length / 2.0);
+        // On a curve the box's front and rear corners leave the baseline on the outside by about (L/2)²/(2R)
+        // (`reach`).
         let hw = veh.width / 2.0 + 0.4;
         let corridor = |veh: &Vehicle| Corridor {
             front: veh.s + veh.length / 2.0,
             rear: veh.s - veh.length / 2.0,
             lookahead: (veh.v * 4.0 + 25.0).clamp(30.0, 80.0),
-            lat_lo: veh.lat.min(0.0) - hw - ot_right,
-            lat_hi: veh.lat.max(0.0) + hw + ot_left,
+            lat_lo: veh.lat.min(0.0) - hw,
+            lat_hi: veh.lat.max(0.0) + hw,
+            reach: veh.length / 2.0,
         };
         let mut hit = nearest_in_corridor(map, &veh.path, &corridor(&veh), veh.id, bodies.iter(), origin);
         let v0 = self.vehicle_v0(&veh, veh.path[0]);

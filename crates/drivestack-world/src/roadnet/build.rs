@@ -519,11 +519,8 @@ impl Builder<'_> {
             let mut walk: Vec<MapId> =
                 walk_arms.iter().filter_map(|&a| crosswalk_of_arm[a].map(|i| self.l.crosswalks[i].id)).collect();
             walk.sort_unstable();
-            let green_s = if cfg.green_s[1] > cfg.green_s[0] {
-                rng.random_range(cfg.green_s[0]..cfg.green_s[1])
-            } else {
-                cfg.green_s[0]
-            };
+            let range = if phase == 0 { cfg.arterial_green_s } else { cfg.green_s };
+            let green_s = if range[1] > range[0] { rng.random_range(range[0]..range[1]) } else { range[0] };
             phases.push(SignalPhase {
                 green_connectors: green,
                 walk_crosswalks: walk,

@@ -56,8 +56,11 @@ pub struct MapConfig {
     pub cross_speed_limit: f64,
     /// Speed limit of turning lane connectors, m/s (default 8.3 ≈ 30 km/h).
     pub turn_speed_limit: f64,
-    /// Green time range of a signal phase, seconds (default 12..25).
+    /// Green time range of the cross streets' signal phase, seconds (default 12..25).
     pub green_s: [f64; 2],
+    /// Green time range of the arterial's signal phase, seconds (default 25..40: arterials get the longer
+    /// green, as in signal plans that favour the main road, so that the ego cruises between its stops).
+    pub arterial_green_s: [f64; 2],
     /// Yellow time of a phase, seconds (default 4).
     pub yellow_s: f64,
     /// All-red time after a phase, seconds (default 2).
@@ -92,6 +95,7 @@ impl Default for MapConfig {
             cross_speed_limit: 11.1,
             turn_speed_limit: 8.3,
             green_s: [12.0, 25.0],
+            arterial_green_s: [25.0, 40.0],
             yellow_s: 4.0,
             all_red_s: 2.0,
             random_heading: true,
@@ -179,6 +183,7 @@ impl MapConfig {
         check_f("cross_speed_limit", self.cross_speed_limit, 2.0, 40.0, "[2, 40]")?;
         check_f("turn_speed_limit", self.turn_speed_limit, 2.0, 40.0, "[2, 40]")?;
         check_range_f("green_s", self.green_s, 3.0, 120.0, "[3, 120]")?;
+        check_range_f("arterial_green_s", self.arterial_green_s, 3.0, 120.0, "[3, 120]")?;
         check_f("yellow_s", self.yellow_s, 1.0, 10.0, "[1, 10]")?;
         check_f("all_red_s", self.all_red_s, 0.5, 10.0, "[0.5, 10]")?;
         check_f("intersection_margin", self.intersection_margin, 0.0, 30.0, "[0, 30]")?;

@@ -214,7 +214,9 @@ fn conflicting_connectors_of_different_phases_are_never_green_together() {
             let all: Vec<MapId> = plan.phases.iter().flat_map(|p| p.green_connectors.clone()).collect();
             let set: BTreeSet<MapId> = all.iter().copied().collect();
             assert_eq!(set.len(), all.len(), "a connector in two phases");
-            for p in &plan.phases {
+            // Phase 0 is the arterial's, with its longer green.
+            assert!((25.0..=40.0).contains(&plan.phases[0].green_s), "{:?}", plan.phases[0]);
+            for p in &plan.phases[1..] {
                 assert!((12.0..=25.0).contains(&p.green_s));
             }
         }

@@ -148,6 +148,7 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
     let write_s = t_images.elapsed().as_secs_f64();
     let stats = summarize(world.scenes());
     let violations = world.violations();
+    let events = world.events();
     if args.json {
         println!(
             "{}",
@@ -160,6 +161,7 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
                 "seconds": t.elapsed().as_secs_f64(),
                 "stats": stats,
                 "violations": violations,
+                "events": events,
                 "filter": filter,
             }))?
         );
@@ -175,6 +177,10 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
         println!(
             "expert safety counters: {} ego collisions, {} steps off the drivable area, {} red-light entries; {} collisions between other agents",
             violations.ego_collisions, violations.ego_off_drivable, violations.ego_red_light_entries, violations.agent_collisions
+        );
+        println!(
+            "staged events: {} blocked lanes, {} cyclists, {} lead vehicles braking, {} cut-ins, {} pedestrian step-outs",
+            events.blocked_lane, events.cyclist, events.lead_braking, events.cut_in, events.pedestrian_step_out
         );
         if !images.is_none() {
             let rate = if write_s > 0.0 { counts.written as f64 / write_s } else { 0.0 };
