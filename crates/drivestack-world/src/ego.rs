@@ -201,6 +201,10 @@ impl RuleBasedExpert {
 /// Half width of the band around a connector's baseline in which a pedestrian on its crosswalk is in the ego's
 /// path: a lane's half width plus a margin for the ego's swept corners.
 const CROSSING_BAND: f64 = 1.75 + 1.25;
+/// The band for a walker standing still: the ego's lane alone. A walker waiting at the curb end of a crosswalk
+/// stands 1.75 m from a rightmost lane's baseline, inside [`CROSSING_BAND`], and is not crossing: the ego
+/// stopped hard for every such walker, where PDM-Closed (the progress reference) drives on.
+const STANDING_BAND: f64 = 1.5;
 /// A crosswalk that begins more than this far along a connector (m) is waited for at the crosswalk, not at the
 /// connector's entry: the far-side crosswalk of a turn, after the intersection.
 const FAR_CROSSWALK: f64 = 4.0;
@@ -210,8 +214,8 @@ pub(crate) const CROSSWALK_MARGIN: f64 = 1.5;
 const CROSSING_LOOKAHEAD_S: f64 = 2.5;
 
 /// The station on connector `c` where the first crosswalk with a pedestrian in the ego's path over it begins
-/// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] of the connector's
-/// baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
+/// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] ([`STANDING_BAND`]
+/// for one standing still) of the connector's baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
 /// elsewhere on the crosswalk (the far lanes) do not stop the ego; a walker who later steps into its corridor
 /// still does, through the corridor check. Crosswalks that begin before station `from` (where the ego's front
 /// is) are not looked at.
@@ -223,11 +227,13 @@ fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId, from: f64) -> Option<f6
         .filter(|(_, s_in, _)| *s_in >= from)
         .filter(|(k, s_in, s_out)| {
             let poly = &view.map.crosswalks[*k].polygon;
-            let in_band = |p: drivestack_scene::Point2| {
+            let in_band = |p: drivestack_scene::Point2, band: f64| {
                 let q = project(piece, p);
-                q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < CROSSING_BAND
+                q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < band
             };
-            view.bodies.iter().filter(|b| b.pedestrian).any(|b| {
+            view.bodies.iter().filter(|b| b.pedestrian && !b.sidewalk).any(|b| {
+                let band = if b.velocity.norm() < 0.2 { STANDING_BAND } else { CROSSING_BAND };
+                let in_band = |p| in_band(p, band);
                 let on = poly.contains(b.center);
                 let soon = b.center + b.velocity * CROSSING_LOOKAHEAD_S;
                 (on && in_band(b.center))
@@ -630,9 +636,11 @@ impl RuleBasedExpert {
                 self.forced = None;
             }
         }
-        // Lateral motion.
+        // Lateral motion (none while standing: a car does not move sideways).
+        let moving = v_new > 0.5;
         let lat_rate;
         match &mut self.lc {
+            Some(_) if !moving => lat_rate = 0.0,
             Some(lc) => {
                 lc.elapsed += dt;
                 let x = lc.elapsed / lc.duration;
@@ -643,6 +651,7 @@ impl RuleBasedExpert {
                     self.lat = 0.0;
                 }
             }
+            None if !moving => lat_rate = 0.0,
             None => {
                 let target = self.lat * (1.0 - (dt / 1.5).min(1.0));
                 lat_rate = (target - self.lat) / dt;
@@ -690,7 +699,89 @@ mod tests {
             velocity: Point2::default(),
             height: 1.7,
             pedestrian: true,
+            sidewalk: false,
             lane: None,
+        }
+    }
+
+    fn cone(at: Point2) -> Body {
+        Body { kind: AgentKind::TrafficCone, length: 0.4, width: 0.4, pedestrian: false, ..walker(at) }
+    }
+
+    /// A corridor widens for off-tracking on the curved piece only: an object just outside it beside the
+    /// straight lane before a turn is not an obstacle (it was, and movers stopped behind shoulder objects for
+    /// good), the same offset on the turn itself is.
+    #[test]
+    fn off_tracking_widens_the_corridor_on_the_curve_alone() {
+        use crate::motion::{nearest_in_corridor, Corridor};
+        use crate::simmap::piece_off_tracking;
+        let map = map(3);
+        let hw = PACIFICA.width / 2.0 + 0.45;
+        let mut checked = 0;
+        for c in map.pieces().iter().filter(|p| p.is_connector) {
+            let (left, right) = piece_off_tracking(c, PACIFICA.front_length);
+            let extra = left.max(right);
+            let (Some(&lane), Some(&after)) = (c.prev.first(), c.next.first()) else { continue };
+            let l = map.p(lane);
+            if extra < 0.6 || l.length < 40.0 {
+                continue;
+            }
+            let side = if left > 0.0 { 1.0 } else { -1.0 };
+            let off = side * (hw + 0.2 + 0.2);
+            let path = [lane, c.id, after];
+            let corridor = Corridor {
+                front: l.length - 30.0,
+                rear: l.length - 35.0,
+                lookahead: 30.0 + c.length,
+                lat_lo: -hw,
+                lat_hi: hw,
+                reach: PACIFICA.front_length,
+            };
+            let beside = cone(path_pose(&map, &[lane], l.length - 15.0, off).position());
+            assert_eq!(nearest_in_corridor(&map, &path, &corridor, 0, [beside].iter(), beside.center), None);
+            let on_turn = cone(path_pose(&map, &[c.id], c.length / 2.0, off).position());
+            let hit = nearest_in_corridor(&map, &path, &corridor, 0, [on_turn].iter(), on_turn.center);
+            assert!(hit.is_some_and(|h| h.id == on_turn.id), "connector {}: extra {extra}", c.id);
+            checked += 1;
+        }
+        assert!(checked > 0, "no tight turn on the map");
+    }
+
+    /// A sidewalk walker counts where it is; a walker who may step onto the road also where it will be in 2 s.
+    #[test]
+    fn sidewalk_walkers_are_not_extrapolated_onto_the_road() {
+        use crate::motion::{nearest_in_corridor, Corridor};
+        let map = map(3);
+        let l = map.pieces().iter().find(|p| !p.is_connector && p.length > 60.0).expect("a long lane");
+        let hw = PACIFICA.width / 2.0 + 0.45;
+        let corridor = Corridor { front: 10.0, rear: 5.0, lookahead: 40.0, lat_lo: -hw, lat_hi: hw, reach: 3.9 };
+        let pose = path_pose(&map, &[l.id], 30.0, -(hw + 2.0));
+        // Walking towards the lane's baseline at 1.5 m/s: in 2 s it is inside the corridor.
+        let toward = pose.direction().perp() * 1.5;
+        let crosser = Body { velocity: toward, heading: toward.angle(), ..walker(pose.position()) };
+        let hit = nearest_in_corridor(&map, &[l.id], &corridor, 0, [crosser].iter(), crosser.center);
+        assert!(hit.is_some(), "a walker heading onto the road is an obstacle");
+        let on_sidewalk = Body { sidewalk: true, ..crosser };
+        assert_eq!(nearest_in_corridor(&map, &[l.id], &corridor, 0, [on_sidewalk].iter(), crosser.center), None);
+    }
+
+    /// Walkers wait for a crossing on the sidewalk, off the curb: every walking path ends more than half a
+    /// metre beyond the lane edge of every lane and connector.
+    #[test]
+    fn crossing_walkers_wait_off_the_curb() {
+        let map = map(3);
+        assert!(!map.crosswalks.is_empty());
+        for cw in &map.crosswalks {
+            let pts = cw.path.points();
+            for end in [pts[0], pts[pts.len() - 1]] {
+                assert!(!map.map.is_drivable(end), "crosswalk {}: path end {end:?} on the road", cw.id);
+                let nearest = map
+                    .pieces()
+                    .iter()
+                    .map(|p| p.baseline.project(end).point.distance(end))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(nearest > 1.75 + 0.5, "crosswalk {}: path end {nearest:.2} m from a baseline", cw.id);
+            }
         }
     }
 
@@ -798,6 +889,7 @@ mod tests {
                     velocity: Point2::default(),
                     height: 1.6,
                     pedestrian: false,
+                    sidewalk: false,
                     lane: Some(x),
                 };
                 let claimed: BTreeMap<MapId, Vec<u32>> = [(x, vec![7])].into_iter().collect();

@@ -48,8 +48,12 @@ pub struct Body {
     pub width: f64,
     pub velocity: Point2,
     pub height: f64,
-    /// Pedestrian: its position predicted 2 s ahead counts too.
+    /// Pedestrian: its position predicted 2 s ahead counts too (unless it keeps to a sidewalk).
     pub pedestrian: bool,
+    /// A walker keeping to its sidewalk path: it does not step onto the road, so it counts where it is, not
+    /// where a straight line would take it (at a corner, the tangent of its path leads across the road, and
+    /// movers turning there stopped for walkers who never came).
+    pub sidewalk: bool,
     /// The lane or connector a simulated vehicle drives on (its target lane during a lane change).
     pub lane: Option<MapId>,
 }
@@ -103,7 +107,7 @@ pub(crate) fn nearest_in_corridor<'a>(
             continue;
         }
         let mut points = [Some(b.center), None];
-        if b.pedestrian {
+        if b.pedestrian && !b.sidewalk {
             // Where a walker will be in 2 s counts while it walks towards the path's baseline (about to enter);
             // one walking away counts where it is.
             let ahead = b.center + b.velocity * 2.0;

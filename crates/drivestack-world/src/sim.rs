@@ -212,6 +212,7 @@ impl<'m> Sim<'m> {
             height: 1.75,
             velocity: p.vel,
             pedestrian: true,
+            sidewalk: matches!(p.mode, PedMode::Sidewalk { .. }),
             lane: None,
         }));
         out.extend(self.statics.iter().map(|s| Body {
@@ -224,6 +225,7 @@ impl<'m> Sim<'m> {
             height: s.height,
             velocity: Point2::default(),
             pedestrian: false,
+            sidewalk: false,
             lane: None,
         }));
         out
@@ -524,6 +526,7 @@ pub(crate) fn ego_body(s: &EgoState) -> Body {
         height: PACIFICA.height,
         velocity: s.pose.direction() * s.speed,
         pedestrian: false,
+        sidewalk: false,
         lane: None,
     }
 }
@@ -539,6 +542,7 @@ pub(crate) fn vehicle_body(v: &Vehicle) -> Body {
         height: v.height,
         velocity: v.pose.direction() * v.v,
         pedestrian: false,
+        sidewalk: false,
         lane: v.path.first().copied(),
     }
 }

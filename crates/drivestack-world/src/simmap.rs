@@ -22,7 +22,8 @@ pub trait SignalTiming: Send + Sync {
 pub struct MapInput {
     pub layers: MapLayers,
     pub signals: Box<dyn SignalTiming>,
-    /// Walking path across each crosswalk (crosswalk id, path from one curb to the other).
+    /// Walking path across each crosswalk (crosswalk id, path from one curb to the other; the simulation continues it
+    /// onto the sidewalks).
     pub crosswalk_paths: Vec<(MapId, Polyline)>,
     /// Walking paths along the sidewalks.
     pub sidewalks: Vec<Polyline>,
@@ -74,6 +75,26 @@ pub struct Crosswalk {
     pub path: Polyline,
 }
 
+/// How far a walking path reaches past each curb onto the sidewalk, metres: walkers wait there, not on the
+/// curb's edge, where a car turning on the rightmost lane passes a hand's breadth away (and its corridor check
+/// made the ego stop dead beside a walker who was only waiting).
+const CURB_SETBACK: f64 = 1.0;
+
+/// A curb-to-curb walking path continued [`CURB_SETBACK`] onto both sidewalks.
+fn onto_sidewalks(path: &Polyline) -> Polyline {
+    let pts = path.points();
+    if pts.len() < 2 || path.length() < 1e-6 {
+        return path.clone();
+    }
+    let first = path.interpolate(0.0);
+    let last = path.interpolate(path.length());
+    let mut out = Vec::with_capacity(pts.len() + 2);
+    out.push(first.position() - first.direction() * CURB_SETBACK);
+    out.extend_from_slice(pts);
+    out.push(last.position() + last.direction() * CURB_SETBACK);
+    Polyline::new(out)
+}
+
 /// The simulation's map.
 pub struct SimMap {
     pub map: Map,
@@ -112,7 +133,7 @@ impl SimMap {
                 map.layers.crosswalks.iter().find(|c| c.id == id).map(|c| Crosswalk {
                     id,
                     polygon: c.polygon.clone(),
-                    path,
+                    path: onto_sidewalks(&path),
                 })
             })
             .collect();

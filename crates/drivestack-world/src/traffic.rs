@@ -346,10 +346,17 @@ impl Sim<'_> {
         // Lateral motion.
         let mut lat_rate = 0.0;
         if let Some(lc) = &mut veh.lc {
-            lc.elapsed += DT;
+            // A car does not move sideways while standing: the manoeuvre pauses below walking pace (a vehicle
+            // that stopped mid-change for a walker slid into it).
+            let moving = v_new > 0.5;
+            if moving {
+                lc.elapsed += DT;
+            }
             let x = lc.elapsed / lc.duration;
             veh.lat = lc.lat0 * (1.0 - smoothstep(x));
-            lat_rate = -lc.lat0 * smoothstep_rate(x) / lc.duration;
+            if moving {
+                lat_rate = -lc.lat0 * smoothstep_rate(x) / lc.duration;
+            }
             if x >= 1.0 {
                 veh.lc = None;
                 veh.lat = 0.0;
