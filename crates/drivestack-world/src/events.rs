@@ -309,10 +309,11 @@ impl Sim<'_> {
         }
         let Some((i, gap)) = lead else { return false };
         let v = &self.vehicles[i];
-        // Close enough to matter, far enough for the ego to stop behind it at 6 m/s².
+        // Close enough to matter (5–45 m, the lead at 3 m/s or more: wider than before, which staged half as
+        // many), far enough for the ego to stop behind it at 6 m/s².
         let ego_stop = v_ego * v_ego / (2.0 * 6.0);
         let lead_stop = v.v * v.v / (2.0 * 5.0);
-        if !(6.0..=40.0).contains(&gap) || v.v < 4.0 || gap + lead_stop < ego_stop + 4.0 {
+        if !(5.0..=45.0).contains(&gap) || v.v < 3.0 || gap + lead_stop < ego_stop + 4.0 {
             return false;
         }
         let decel = self.rng.random_range(3.5..5.0);
