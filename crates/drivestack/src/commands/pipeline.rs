@@ -36,8 +36,9 @@ pub const PIPELINE_VERSION: u32 = 1;
 
 /// Shares of the time left that the stages get when they start, in order, and what the evaluations and the
 /// report keep. Stage 3's share bounds its candidate planning (its heads train 10 epochs in seconds). Measured on
-/// the default (16 logs, `small`, two cores): world 15 s, the four evaluations and the report 9 s.
-pub const SHARES: [(&str, f64); 4] = [("stage1", 0.62), ("stage2", 0.20), ("stage3", 0.06), ("evaluation", 0.06)];
+/// the default (16 logs, `small`, two cores): world 20 s, the four evaluations and the report 66 s (106 test
+/// scenes since the test split is 20 % of the logs; with 0.06 here the demo overran its 15 minutes by 25 s).
+pub const SHARES: [(&str, f64); 4] = [("stage1", 0.62), ("stage2", 0.20), ("stage3", 0.06), ("evaluation", 0.10)];
 /// Seconds a training command spends outside its optimisation budget (loading, rendering its samples, the final
 /// checkpoint, for stage 3 the heads' 10 epochs), taken off its budget: measured on the default as 34 s for
 /// stage 1, 21 s for stage 2 and 9 s for stage 3, rounded up.
@@ -811,14 +812,14 @@ mod tests {
 
     #[test]
     fn each_stage_gets_its_share_of_the_time_left_less_its_overhead() {
-        // 885 s left at stage 1: 0.62 of the 0.94 of shares still to come (583.7 s), less its 35 s: 9.145 minutes.
+        // 885 s left at stage 1: 0.62 of the 0.98 of shares still to come (559.9 s), less its 35 s: 8.748 minutes.
         let b = stage_budget("stage1", 885.0);
-        assert!((b - 9.1454).abs() < 1e-3, "{b}");
-        // Stage 3 with 120 s left shares them with the evaluation only (half each), less its 12 s.
-        let b = stage_budget("stage3", 120.0);
+        assert!((b - 8.7483).abs() < 1e-3, "{b}");
+        // Stage 3 with 160 s left shares them with the evaluation only (0.06 against 0.10), less its 12 s.
+        let b = stage_budget("stage3", 160.0);
         assert!((b - 0.8).abs() < 1e-9, "{b}");
-        // The shares of what is still to run sum to one: stage 2 then takes 0.2 / 0.32 of what is left.
-        let b = stage_budget("stage2", 320.0);
+        // The shares of what is still to run sum to one: stage 2 then takes 0.2 / 0.36 of what is left.
+        let b = stage_budget("stage2", 360.0);
         assert!((b - (200.0 - 25.0) / 60.0).abs() < 1e-9, "{b}");
         // No time left: the smallest budget, never a negative one.
         assert_eq!(stage_budget("stage3", 0.0), MIN_BUDGET_MIN);
