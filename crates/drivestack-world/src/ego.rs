@@ -201,10 +201,6 @@ impl RuleBasedExpert {
 /// Half width of the band around a connector's baseline in which a pedestrian on its crosswalk is in the ego's
 /// path: a lane's half width plus a margin for the ego's swept corners.
 const CROSSING_BAND: f64 = 1.75 + 1.25;
-/// The band for a walker standing still: the ego's lane alone. A walker waiting at the curb end of a crosswalk
-/// stands 1.75 m from a rightmost lane's baseline, inside [`CROSSING_BAND`], and is not crossing: the ego
-/// stopped hard for every such walker, where PDM-Closed (the progress reference) drives on.
-const STANDING_BAND: f64 = 1.5;
 /// A crosswalk that begins more than this far along a connector (m) is waited for at the crosswalk, not at the
 /// connector's entry: the far-side crosswalk of a turn, after the intersection.
 const FAR_CROSSWALK: f64 = 4.0;
@@ -214,8 +210,8 @@ pub(crate) const CROSSWALK_MARGIN: f64 = 1.5;
 const CROSSING_LOOKAHEAD_S: f64 = 2.5;
 
 /// The station on connector `c` where the first crosswalk with a pedestrian in the ego's path over it begins
-/// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] ([`STANDING_BAND`]
-/// for one standing still) of the connector's baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
+/// (None: no such walker). A walker is in the path when it is within [`CROSSING_BAND`] of the connector's
+/// baseline where it crosses, now or at its current velocity within [`CROSSING_LOOKAHEAD_S`]. Walkers
 /// elsewhere on the crosswalk (the far lanes) do not stop the ego; a walker who later steps into its corridor
 /// still does, through the corridor check. Crosswalks that begin before station `from` (where the ego's front
 /// is) are not looked at.
@@ -227,13 +223,11 @@ fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId, from: f64) -> Option<f6
         .filter(|(_, s_in, _)| *s_in >= from)
         .filter(|(k, s_in, s_out)| {
             let poly = &view.map.crosswalks[*k].polygon;
-            let in_band = |p: drivestack_scene::Point2, band: f64| {
+            let in_band = |p: drivestack_scene::Point2| {
                 let q = project(piece, p);
-                q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < band
+                q.station > s_in - 1.0 && q.station < s_out + 1.0 && q.lateral.abs() < CROSSING_BAND
             };
             view.bodies.iter().filter(|b| b.pedestrian && !b.sidewalk).any(|b| {
-                let band = if b.velocity.norm() < 0.2 { STANDING_BAND } else { CROSSING_BAND };
-                let in_band = |p| in_band(p, band);
                 let on = poly.contains(b.center);
                 let soon = b.center + b.velocity * CROSSING_LOOKAHEAD_S;
                 (on && in_band(b.center))
@@ -637,7 +631,7 @@ impl RuleBasedExpert {
             }
         }
         // Lateral motion (none while standing: a car does not move sideways).
-        let moving = v_new > 0.5;
+        let moving = v_new > crate::motion::LATERAL_MIN_SPEED;
         let lat_rate;
         match &mut self.lc {
             Some(_) if !moving => lat_rate = 0.0,

@@ -73,6 +73,8 @@ const KINDS: [Kind; 5] = [Kind::BlockedLane, Kind::Cyclist, Kind::LeadBraking, K
 /// Staged objects and pedestrians are removed once the ego is this far from them (beyond the farthest
 /// placement: a step-out walker at most 100 m ahead of the front bumper).
 const FORGET_DISTANCE: f64 = 130.0;
+/// Gap from the ego's front to a cut-in vehicle's rear (m) within which the vehicle starts its lane change.
+const CUT_IN_GAP: std::ops::Range<f64> = 3.0..22.0;
 /// A waiting pedestrian whom the ego never reached leaves after this many seconds.
 const PED_PATIENCE_S: f64 = 40.0;
 
@@ -345,8 +347,8 @@ impl Sim<'_> {
             // Close ahead already, or further ahead and slower (the ego comes up behind it), or beside or
             // behind and faster (it overtakes the ego first): each reaches the cut-in window of `try_cut_in`.
             let fits = v.v > 3.0
-                && ((2.0..22.0).contains(&ahead)
-                    || ((22.0..60.0).contains(&ahead) && v.v < e.v - 1.0)
+                && ((2.0..CUT_IN_GAP.end).contains(&ahead)
+                    || ((CUT_IN_GAP.end..60.0).contains(&ahead) && v.v < e.v - 1.0)
                     || ((-25.0..2.0).contains(&ahead) && v.v > e.v + 1.0));
             if fits && best.is_none_or(|b| ahead < b.1) {
                 best = Some((i, ahead));
@@ -400,7 +402,7 @@ impl Sim<'_> {
         let q = project(piece, veh.pose.position());
         let qe = project(piece, ego.state.pose.position());
         let gap = (q.station - veh.length / 2.0) - (qe.station + PACIFICA.front_length);
-        if qe.lateral.abs() > 1.0 || !(3.0..22.0).contains(&gap) {
+        if qe.lateral.abs() > 1.0 || !CUT_IN_GAP.contains(&gap) {
             return None;
         }
         // The ego must be able to brake behind it at 4 m/s²; everybody else keeps the usual gap check.

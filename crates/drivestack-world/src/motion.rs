@@ -173,6 +173,10 @@ fn locate(map: &SimMap, path: &[MapId], c: &Corridor, b: &Body, p: Point2) -> Op
     None
 }
 
+/// Below this speed (m/s) a mover's lateral motion (a lane change, drifting back to the baseline) pauses: a car
+/// does not move sideways while standing.
+pub(crate) const LATERAL_MIN_SPEED: f64 = 0.5;
+
 /// Half width of a lane for occupancy tests (the generator's default lane is 3.5 m wide).
 pub(crate) const LANE_HALF_WIDTH: f64 = 1.75;
 /// Id of the ego among the bodies.

@@ -346,9 +346,9 @@ impl Sim<'_> {
         // Lateral motion.
         let mut lat_rate = 0.0;
         if let Some(lc) = &mut veh.lc {
-            // A car does not move sideways while standing: the manoeuvre pauses below walking pace (a vehicle
-            // that stopped mid-change for a walker slid into it).
-            let moving = v_new > 0.5;
+            // A car does not move sideways while standing (a vehicle that stopped mid-change for a walker slid
+            // into it).
+            let moving = v_new > crate::motion::LATERAL_MIN_SPEED;
             if moving {
                 lc.elapsed += DT;
             }
