@@ -76,6 +76,21 @@ pub fn masked_mse(z_r: Tensor<3>, z_m: Tensor<3>, weights: &[Vec<f32>]) -> Resul
     Ok((num / den).mean().reshape([1]))
 }
 
+/// How much the camera tokens `[n, N, D]` depend on the image: the mean over token positions of the squared
+/// distance (summed over D, the units of `L_mask`) of each sample's token from the batch mean at that position,
+/// averaged over the `n` samples; `None` for fewer than 2 samples. A diagnostic, detached: an `L_mask` near 0 means
+/// alignment only while this stays well above it; both near 0 means the tower's output no longer depends on its
+/// image (collapse, the trivial minimiser of the MSE when real and teacher share the weights).
+pub fn token_spread(z: Tensor<3>) -> Option<Tensor<1>> {
+    let [n, k, _] = z.dims();
+    if n < 2 || k == 0 {
+        return None;
+    }
+    let z = z.detach();
+    let mean = z.clone().mean_dim(0);
+    Some((z - mean).powi_scalar(2).sum_dim(2).mean().reshape([1]))
+}
+
 /// `p_ℓ` of each row: the camera-key attention `[B, heads, queries, N_cam]` averaged over heads and queries and
 /// normalised to sum 1, `[B, N_cam]`.
 pub fn camera_attention(camera_probs: Tensor<4>) -> Tensor<2> {
@@ -113,6 +128,18 @@ pub fn rows<const D: usize>(t: Tensor<D>, start: usize, step: usize) -> Tensor<D
 mod tests {
     use super::*;
     use drivestack_model::cpu_device;
+
+    #[test]
+    fn token_spread_is_the_mean_squared_distance_from_the_batch_mean() {
+        let d = cpu_device();
+        // Two samples, two positions, D = 2: position 0 differs by (2, 0) between the samples, position 1 agrees.
+        let z = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 1.0, 5.0, 5.0, 2.0, 1.0, 5.0, 5.0], [2, 2, 2]), &d);
+        // Position 0: each sample is (1, 0) from the mean, squared distance 1; position 1: 0. Mean over positions 0.5.
+        let s = token_spread(z).expect("two samples").into_scalar::<f32>();
+        assert!((s - 0.5).abs() < 1e-6, "{s}");
+        let one = Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0], [1, 1, 2]), &d);
+        assert!(token_spread(one).is_none());
+    }
 
     fn t3(v: Vec<f32>, shape: [usize; 3]) -> Tensor<3> {
         Tensor::from_data(TensorData::new(v, shape), &cpu_device())

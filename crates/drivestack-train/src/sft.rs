@@ -64,6 +64,11 @@ pub struct StepMetrics {
     pub l_mask: Option<f64>,
     /// L_attn (`None` when off).
     pub l_attn: Option<f64>,
+    /// How much the real pass's camera tokens depend on the image ([`crate::losses::token_spread`], per
+    /// worker's samples; `None` with one sample per worker). A diagnostic, not a loss term: with `L_mask` it tells
+    /// alignment (spread stays up) from collapse (both fall to ~0).
+    #[serde(default)]
+    pub cam_spread: Option<f64>,
     /// The global L2 norm of the batch gradient before clipping.
     pub grad_norm: f64,
     /// Training samples per second of this step.
@@ -337,6 +342,8 @@ struct Terms {
     ce_m: f64,
     l_mask: f64,
     l_attn: f64,
+    /// The camera-token spread and the samples it was measured on (`None`: fewer than 2 samples).
+    cam_spread: Option<(f64, usize)>,
 }
 
 struct WorkerStep {
@@ -368,7 +375,8 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
     let req = ActorRequest {
         action_logits: true,
         attention_layers: if paired && l.attn_distill { layers.to_vec() } else { Vec::new() },
-        camera_embeddings: paired && l.mse != MseMode::Off,
+        // Always: the MSE needs them, and the spread diagnostic reads them in every mode.
+        camera_embeddings: true,
         ..Default::default()
     };
     let out = actor.forward_batch(tok, &items, &req)?;
@@ -387,6 +395,10 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
         (ce_r.clone(), ce_r)
     };
     terms.ce_r = value(&ce_r);
+    if let Some(z) = &out.camera_embeddings {
+        let real = if paired { rows(z.clone(), 0, 2) } else { z.clone() };
+        terms.cam_spread = crate::losses::token_spread(real).map(|t| (t.into_scalar::<f32>() as f64, members.len()));
+    }
     if let Some(z) = out.camera_embeddings.filter(|_| paired && l.mse != MseMode::Off) {
         let n_cam = z.dims()[1];
         let weights: Vec<Vec<f32>> = members
@@ -674,6 +686,12 @@ impl<'c> Trainer<'c> {
             terms.ce_m += r.terms.ce_m;
             terms.l_mask += r.terms.l_mask;
             terms.l_attn += r.terms.l_attn;
+            if let Some((c, m)) = r.terms.cam_spread {
+                // Weighted by samples: the batch's mean over the workers that measured it.
+                let (sum, n) = terms.cam_spread.get_or_insert((0.0, 0));
+                *sum += c * m as f64;
+                *n += m;
+            }
             acc.accumulate(&self.actor, r.grads);
         }
         let grads = acc.grads();
@@ -743,6 +761,7 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
             ce_m: ce_m_on.then_some(terms.ce_m),
             l_mask: mse_on.then_some(terms.l_mask),
             l_attn: attn_on.then_some(terms.l_attn),
+            cam_spread: terms.cam_spread.map(|(sum, n)| sum / n.max(1) as f64),
             grad_norm: norm,
             samples_per_s: n as f64 / t0.elapsed().as_secs_f64().max(1e-9),
             wall_s: t.state.spent_s,
@@ -901,6 +920,13 @@ mod tests {
         // The real pass is the same forward in every run: CE_r agrees.
         for m in [&no_ri, &unmasked, &no_mse, &no_attn] {
             assert!((m.ce_r - full.ce_r).abs() < 1e-6, "{} against {}", m.ce_r, full.ce_r);
+        }
+        // So does the spread of its camera tokens, a diagnostic that no switch turns off (two images differ).
+        let spread = full.cam_spread.expect("two samples per worker");
+        assert!(spread > 0.0, "{spread}");
+        for m in [&no_ri, &unmasked, &no_mse, &no_attn] {
+            let c = m.cam_spread.expect("measured in every mode");
+            assert!((c - spread).abs() < 1e-6 * spread.max(1.0), "{c} against {spread}");
         }
         assert_eq!((no_ri.ce_m, no_ri.l_mask, no_ri.l_attn), (None, None, None));
         assert_eq!(unmasked.ce_m, full.ce_m);
