@@ -759,8 +759,9 @@ mod tests {
         assert_eq!(nearest_in_corridor(&map, &[l.id], &corridor, 0, [on_sidewalk].iter(), crosser.center), None);
     }
 
-    /// Walkers wait for a crossing on the sidewalk, off the curb: every walking path ends more than half a
-    /// metre beyond the lane edge of every lane and connector.
+    /// Walkers wait for a crossing on the sidewalk, off the curb: every walking path ends more than 1.25 m beyond
+    /// the lane edge of every lane and connector. (A curb-to-curb path ends 0.73 m beyond it on these maps, 2.48 m
+    /// from the nearest baseline; the setback along the path takes the nearest end to 3.35 m.)
     #[test]
     fn crossing_walkers_wait_off_the_curb() {
         let map = map(3);
@@ -774,7 +775,7 @@ mod tests {
                     .iter()
                     .map(|p| p.baseline.project(end).point.distance(end))
                     .fold(f64::INFINITY, f64::min);
-                assert!(nearest > 1.75 + 0.5, "crosswalk {}: path end {nearest:.2} m from a baseline", cw.id);
+                assert!(nearest > 1.75 + 1.25, "crosswalk {}: path end {nearest:.2} m from a baseline", cw.id);
             }
         }
     }
