@@ -19,6 +19,25 @@ pub enum MseMode {
     Masked,
 }
 
+/// The scale `L_mask` compares camera tokens at.
+///
+/// The decoder reads each camera token through a per-position RMSNorm, so a token's length carries nothing the
+/// decoder uses; the raw MSE of the paper's formula then has a free minimiser in a vision tower trained from
+/// scratch: shrinking every token shrinks `L_mask` quadratically at no cost to the action loss (measured: the
+/// raw loss fell 4.7 → 0.1 in 200 steps while its ratio to the tokens' spread stayed at ~3, and the directions'
+/// spread fell 0.33 → 0.0001: one output whatever the image). Comparing directions closes that route; the
+/// constant solution is still reached later (the directions' spread near 0.001 after ~600 steps), so this
+/// delays the collapse rather than preventing it. The paper's tower is pretrained and frozen in stage 1, where
+/// neither route opens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TokenNorm {
+    /// `z` as the merger writes it (the paper's formula).
+    Raw,
+    /// `z/‖z‖`: `‖ẑ_r − ẑ_m‖² = 2 − 2 cos(z_r, z_m)`, in [0, 4] whatever the tokens' scale.
+    Unit,
+}
+
 /// Where BEV information enters the decoder (Table VI rows a–c).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -54,6 +73,8 @@ pub struct LossConfig {
     pub raster_images: bool,
     /// The camera-token MSE (needs `raster_images`).
     pub mse: MseMode,
+    /// What `L_mask` compares: the tokens as the merger writes them, or their directions.
+    pub token_norm: TokenNorm,
     /// The action-to-vision attention distillation (needs `raster_images`).
     pub attn_distill: bool,
 }
@@ -70,6 +91,7 @@ impl Default for LossConfig {
             attn_layers: vec![0, 1, 2],
             raster_images: true,
             mse: MseMode::Masked,
+            token_norm: TokenNorm::Unit,
             attn_distill: true,
         }
     }

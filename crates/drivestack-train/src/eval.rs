@@ -146,6 +146,32 @@ pub struct EvalReport {
     pub candidates: Option<CandidateReport>,
     /// With a critic: per scene what the planner did (`critic.csv`).
     pub choices: Vec<ChoiceRecord>,
+    /// Per scene the evaluated plan (`plans.csv`), in the split's order.
+    pub plans: Vec<PlanRecord>,
+}
+
+/// One scene's evaluated plan: what the planner wrote, to look at beside its scores.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRecord {
+    /// The scene token.
+    pub token: String,
+    /// The greedy action tokens (empty for a critic's choice, which may be refined).
+    pub tokens: Vec<u32>,
+    /// The 8 ego-local poses `[x, y, heading]` (empty: the plan did not decode).
+    pub poses: Vec<[f64; 3]>,
+}
+
+impl PlanRecord {
+    /// The CSV of `records`: one line per scene, the tokens `;`-separated, the poses `x:y:heading;…`.
+    pub fn csv(records: &[PlanRecord]) -> String {
+        let mut out = String::from("token,tokens,poses\n");
+        for r in records {
+            let tokens: Vec<String> = r.tokens.iter().map(u32::to_string).collect();
+            let poses: Vec<String> = r.poses.iter().map(|p| format!("{:.3}:{:.3}:{:.4}", p[0], p[1], p[2])).collect();
+            out.push_str(&format!("{},{},{}\n", r.token, tokens.join(";"), poses.join(";")));
+        }
+        out
+    }
 }
 
 /// One scene's record of the critic planner's choice.
@@ -191,16 +217,18 @@ impl EvalReport {
         summary_table(&rows)
     }
 
-    /// Writes `eval.csv` (the planner's per-scene sub-scores, navsim's layout), `eval.txt` (the table) and, with
-    /// a critic, `critic.csv` (per scene the candidates, the choice and whether it was refined) into `dir`,
-    /// atomically.
+    /// Writes `eval.csv` (the planner's per-scene sub-scores, navsim's layout), `eval.txt` (the table),
+    /// `plans.csv` (per scene the plan) and, with a critic, `critic.csv` (per scene the candidates, the choice
+    /// and whether it was refined) into `dir`, atomically.
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
         let csv = dir.join("eval.csv");
         atomic_write(&csv, self.scores[0].to_csv().as_bytes())?;
         let txt = dir.join("eval.txt");
         atomic_write(&txt, self.table().as_bytes())?;
-        let mut written = vec![csv, txt];
+        let plans = dir.join("plans.csv");
+        atomic_write(&plans, PlanRecord::csv(&self.plans).as_bytes())?;
+        let mut written = vec![csv, txt, plans];
         if !self.choices.is_empty() {
             let c = dir.join("critic.csv");
             atomic_write(&c, ChoiceRecord::csv(&self.choices).as_bytes())?;
@@ -294,6 +322,7 @@ pub fn evaluate_checkpoint(
     let spec = ObservationSpec::of(&actor.config, false);
     let mut renderer = CameraRenderer::default();
     let (mut plans, mut greedy_plans, mut choices) = (BTreeMap::new(), BTreeMap::new(), Vec::new());
+    let mut records = Vec::with_capacity(set.scenes.len());
     let end = codebook.vocabulary().end_id;
     let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
     for (i, scene) in set.scenes.iter().enumerate() {
@@ -306,6 +335,7 @@ pub fn evaluate_checkpoint(
             let choice = p.plan(&obs, seed)?;
             match &choice {
                 Some(c) => {
+                    records.push(PlanRecord { token: scene.token.clone(), tokens: Vec::new(), poses: c.plan.clone() });
                     plans.insert(scene.token.clone(), Ok(c.plan.clone()));
                     let greedy = if c.greedy_decodes { Ok(c.candidates[0].clone()) } else { Err(missing()) };
                     greedy_plans.insert(scene.token.clone(), greedy);
@@ -319,6 +349,7 @@ pub fn evaluate_checkpoint(
                     });
                 }
                 None => {
+                    records.push(PlanRecord { token: scene.token.clone(), tokens: Vec::new(), poses: Vec::new() });
                     plans.insert(scene.token.clone(), Err(missing()));
                     greedy_plans.insert(scene.token.clone(), Err(missing()));
                     sampled.push(Vec::new());
@@ -346,7 +377,10 @@ pub fn evaluate_checkpoint(
             }
             sampled.push(list);
         }
-        plans.insert(scene.token.clone(), plan_of(codebook, &ids).map_err(Arc::new));
+        let plan = plan_of(codebook, &ids);
+        let poses = plan.as_ref().map_or_else(|_| Vec::new(), Clone::clone);
+        records.push(PlanRecord { token: scene.token.clone(), tokens: ids.clone(), poses });
+        plans.insert(scene.token.clone(), plan.map_err(Arc::new));
         progress();
     }
     let name = match &critic {
@@ -379,7 +413,7 @@ pub fn evaluate_checkpoint(
         }
     });
     let summaries = scores.iter().map(|s| s.summary()).collect();
-    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices })
+    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices, plans: records })
 }
 
 /// The benchmark's baselines in [`Baseline::ALL`] order, `ego-knn` (k = `knn`) fitted on `train`. Without a

@@ -9,7 +9,9 @@
 //! - `L_mask` (masked camera-token MSE): per merged camera token k, `p̄_k` is the mean pixel of the teacher's
 //!   patch in [−1, 1]; `w_k = clip(((p̄_k + 1)/2)/τ, 0, 1)^γ`, and
 //!   `L_mask = Σ_k w_k‖z_r,k − sg(z_m,k)‖² / (Σ_k w_k + ε)` over the camera-token embeddings after the merger.
-//!   Dark teacher patches (empty road, sky) weigh little; drawn objects and lanes weigh fully.
+//!   Dark teacher patches (empty road, sky) weigh little; drawn objects and lanes weigh fully. By default the
+//!   tokens are compared as directions, `z/‖z‖` (`TokenNorm`: a from-scratch tower otherwise meets the MSE by
+//!   shrinking its tokens, which the decoder's RMSNorm undoes).
 //! - `L_attn` (action-to-vision attention distillation): for the chosen decoder layers ℓ, the attention of the
 //!   supervised action queries averaged over heads and queries and restricted to camera keys, normalised to sum
 //!   1 (`p_ℓ`), sharpened `p̃ = softmax(log(p + ε)/T_a)`; `L_attn = mean_ℓ KL(sg(p̃_m,ℓ) ‖ p̃_r,ℓ)`.
@@ -74,6 +76,12 @@ pub fn masked_mse(z_r: Tensor<3>, z_m: Tensor<3>, weights: &[Vec<f32>]) -> Resul
     let num = (sq * w.clone()).sum_dim(1).reshape([n]);
     let den = w.sum_dim(1).reshape([n]).add_scalar(EPS);
     Ok((num / den).mean().reshape([1]))
+}
+
+/// Each token of `z` `[n, N, D]` divided by its L2 norm over D (`TokenNorm::Unit`); a zero token stays zero.
+pub fn unit_tokens(z: Tensor<3>) -> Tensor<3> {
+    let norm = z.clone().powi_scalar(2).sum_dim(2).sqrt().add_scalar(EPS);
+    z / norm
 }
 
 /// How much the camera tokens `[n, N, D]` depend on the image: the mean over token positions of the squared
@@ -197,6 +205,23 @@ mod tests {
         // All weights zero: 0 (the ε keeps it finite).
         let l = scalar(masked_mse(z_r, z_m, &[vec![0.0, 0.0]]).expect("shapes"));
         assert_eq!(l, 0.0);
+    }
+
+    #[test]
+    fn unit_tokens_compare_directions_whatever_the_scale() {
+        // Token 0: (3, 4) → (0.6, 0.8); token 1 (0, 2) → (0, 1).
+        let u = unit_tokens(t3(vec![3.0, 4.0, 0.0, 2.0], [1, 2, 2])).into_data().try_to_vec::<f32>().expect("f32");
+        for (a, b) in u.iter().zip([0.6f32, 0.8, 0.0, 1.0]) {
+            assert!((a - b).abs() < 1e-6, "{u:?}");
+        }
+        // ‖ẑ_r − ẑ_m‖² = 2 − 2cos: orthogonal tokens 2, opposite 4, mean 3; scaling the real tokens changes nothing,
+        // which is what the raw MSE does not give (scaling by 0.1 cuts it 100-fold).
+        let z_m = t3(vec![1.0, 0.0, 0.0, 1.0], [1, 2, 2]);
+        for scale in [1.0f32, 0.1, 10.0] {
+            let z_r = t3(vec![0.0, scale, 0.0, -scale], [1, 2, 2]);
+            let l = scalar(masked_mse(unit_tokens(z_r), unit_tokens(z_m.clone()), &[vec![1.0, 1.0]]).expect("shapes"));
+            assert!((l - 3.0).abs() < 1e-5, "scale {scale}: {l}");
+        }
     }
 
     #[test]

@@ -29,9 +29,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BevSwitch, Budget, MseMode, OptimConfig, SftConfig, Trainable};
+use crate::config::{BevSwitch, Budget, MseMode, OptimConfig, SftConfig, TokenNorm, Trainable};
 use crate::error::{Result, TrainError};
-use crate::losses::{attention_kl, camera_attention, masked_mse, rows};
+use crate::losses::{attention_kl, camera_attention, masked_mse, rows, unit_tokens};
 use crate::run::{read_json, read_weights, write_json, write_weights, RunDir, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR};
 use crate::sample::{build_samples, Sample, SceneSource};
 
@@ -69,6 +69,10 @@ pub struct StepMetrics {
     /// alignment (spread stays up) from collapse (both fall to ~0).
     #[serde(default)]
     pub cam_spread: Option<f64>,
+    /// The same spread of the tokens' directions (`z/‖z‖`, in [0, 1]): what `L_mask` with `TokenNorm::Unit`
+    /// compares. Near 0 means the tokens point the same way whatever the image, at any scale.
+    #[serde(default)]
+    pub cam_spread_unit: Option<f64>,
     /// The global L2 norm of the batch gradient before clipping.
     pub grad_norm: f64,
     /// Training samples per second of this step.
@@ -342,8 +346,9 @@ struct Terms {
     ce_m: f64,
     l_mask: f64,
     l_attn: f64,
-    /// The camera-token spread and the samples it was measured on (`None`: fewer than 2 samples).
-    cam_spread: Option<(f64, usize)>,
+    /// The camera-token spread (raw, of the directions) and the samples it was measured on (`None`: fewer than
+    /// 2 samples).
+    cam_spread: Option<(f64, f64, usize)>,
 }
 
 struct WorkerStep {
@@ -397,7 +402,10 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
     terms.ce_r = value(&ce_r);
     if let Some(z) = &out.camera_embeddings {
         let real = if paired { rows(z.clone(), 0, 2) } else { z.clone() };
-        terms.cam_spread = crate::losses::token_spread(real).map(|t| (t.into_scalar::<f32>() as f64, members.len()));
+        let unit = crate::losses::token_spread(unit_tokens(real.clone()));
+        terms.cam_spread = crate::losses::token_spread(real)
+            .zip(unit)
+            .map(|(r, u)| (r.into_scalar::<f32>() as f64, u.into_scalar::<f32>() as f64, members.len()));
     }
     if let Some(z) = out.camera_embeddings.filter(|_| paired && l.mse != MseMode::Off) {
         let n_cam = z.dims()[1];
@@ -408,6 +416,10 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
                 _ => vec![1.0; n_cam],
             })
             .collect();
+        let z = match l.token_norm {
+            TokenNorm::Raw => z,
+            TokenNorm::Unit => unit_tokens(z),
+        };
         let lm = masked_mse(rows(z.clone(), 0, 2), rows(z, 1, 2), &weights)?;
         terms.l_mask = value(&lm);
         loss = loss + lm.mul_scalar(l.lambda_mask as f32);
@@ -686,10 +698,11 @@ impl<'c> Trainer<'c> {
             terms.ce_m += r.terms.ce_m;
             terms.l_mask += r.terms.l_mask;
             terms.l_attn += r.terms.l_attn;
-            if let Some((c, m)) = r.terms.cam_spread {
+            if let Some((c, u, m)) = r.terms.cam_spread {
                 // Weighted by samples: the batch's mean over the workers that measured it.
-                let (sum, n) = terms.cam_spread.get_or_insert((0.0, 0));
+                let (sum, sum_u, n) = terms.cam_spread.get_or_insert((0.0, 0.0, 0));
                 *sum += c * m as f64;
+                *sum_u += u * m as f64;
                 *n += m;
             }
             acc.accumulate(&self.actor, r.grads);
@@ -761,7 +774,8 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
             ce_m: ce_m_on.then_some(terms.ce_m),
             l_mask: mse_on.then_some(terms.l_mask),
             l_attn: attn_on.then_some(terms.l_attn),
-            cam_spread: terms.cam_spread.map(|(sum, n)| sum / n.max(1) as f64),
+            cam_spread: terms.cam_spread.map(|(sum, _, n)| sum / n.max(1) as f64),
+            cam_spread_unit: terms.cam_spread.map(|(_, sum_u, n)| sum_u / n.max(1) as f64),
             grad_norm: norm,
             samples_per_s: n as f64 / t0.elapsed().as_secs_f64().max(1e-9),
             wall_s: t.state.spent_s,
@@ -917,6 +931,7 @@ mod tests {
         let unmasked = first("unmasked", &|c| c.loss.mse = MseMode::Unmasked);
         let no_mse = first("no_mse", &|c| c.loss.mse = MseMode::Off);
         let no_attn = first("no_attn", &|c| c.loss.attn_distill = false);
+        let raw = first("raw", &|c| c.loss.token_norm = TokenNorm::Raw);
         // The real pass is the same forward in every run: CE_r agrees.
         for m in [&no_ri, &unmasked, &no_mse, &no_attn] {
             assert!((m.ce_r - full.ce_r).abs() < 1e-6, "{} against {}", m.ce_r, full.ce_r);
@@ -924,10 +939,17 @@ mod tests {
         // So does the spread of its camera tokens, a diagnostic that no switch turns off (two images differ).
         let spread = full.cam_spread.expect("two samples per worker");
         assert!(spread > 0.0, "{spread}");
-        for m in [&no_ri, &unmasked, &no_mse, &no_attn] {
+        let unit = full.cam_spread_unit.expect("two samples per worker");
+        assert!(unit > 0.0 && unit <= 1.0, "{unit}");
+        for m in [&no_ri, &unmasked, &no_mse, &no_attn, &raw] {
             let c = m.cam_spread.expect("measured in every mode");
             assert!((c - spread).abs() < 1e-6 * spread.max(1.0), "{c} against {spread}");
+            let u = m.cam_spread_unit.expect("measured in every mode");
+            assert!((u - unit).abs() < 1e-6, "{u} against {unit}");
         }
+        // Comparing raw tokens instead of their directions changes L_mask alone.
+        assert_ne!(raw.l_mask, full.l_mask);
+        assert_eq!((raw.ce_r, raw.ce_m, raw.l_attn), (full.ce_r, full.ce_m, full.l_attn));
         assert_eq!((no_ri.ce_m, no_ri.l_mask, no_ri.l_attn), (None, None, None));
         assert_eq!(unmasked.ce_m, full.ce_m);
         assert_eq!(unmasked.l_attn, full.l_attn);

@@ -51,7 +51,7 @@ pub enum Command {
     #[command(subcommand)]
     Train(crate::commands::train::TrainCommand),
     /// Evaluate a run's checkpoint on a dataset split next to the benchmark's baselines (EPDMS, PDMS and every
-    /// sub-score); writes eval.csv and eval.txt.
+    /// sub-score); writes eval.csv, eval.txt and plans.csv (each scene's plan: action tokens and poses).
     #[cfg(feature = "model")]
     Eval(crate::commands::train::EvalArgs),
     /// Plan one scene with a critic run (`train critic`): its candidates with predicted and true scores, the

@@ -151,6 +151,18 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     let csv = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv in the run directory");
     assert_eq!(csv.lines().count() as u64, o["scenes"].as_u64().unwrap() + 1);
     assert!(run.join("eval.txt").is_file());
+    // Beside it, each scene's greedy plan: its 8 action tokens and the 8 poses they decode to.
+    let plans = std::fs::read_to_string(run.join("plans.csv")).expect("plans.csv in the run directory");
+    assert_eq!(plans.lines().next(), Some("token,tokens,poses"));
+    assert_eq!(plans.lines().count(), csv.lines().count());
+    for row in plans.lines().skip(1) {
+        let f: Vec<&str> = row.split(',').collect();
+        assert_eq!(f.len(), 3, "{row}");
+        assert_eq!(f[1].split(';').filter(|t| t.parse::<u32>().is_ok()).count(), 8, "{row}");
+        let poses: Vec<&str> = f[2].split(';').collect();
+        assert_eq!(poses.len(), 8, "{row}");
+        assert!(poses.iter().all(|p| p.split(':').filter(|x| x.parse::<f64>().is_ok()).count() == 3), "{row}");
+    }
 
     // With candidates: the summary stays the greedy plan's, next to the best-of-K oracle and the sampled
     // candidates' driving reward.

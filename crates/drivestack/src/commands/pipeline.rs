@@ -553,8 +553,9 @@ fn curves(l: &Layout) -> Vec<(String, String)> {
             &l.stage1,
             "curve_stage1_rta.svg",
             "Stage 1: Render-Teacher Alignment terms L_mask and L_attn, and the camera tokens' spread over the \
-             batch's images (log scale; L_mask and the spread both near 0: the camera tokens collapsed)",
-            &["l_mask", "l_attn", "cam_spread"],
+             batch's images, raw and of their directions (log scale; a spread near 0: the camera tokens no longer \
+             depend on the image)",
+            &["l_mask", "l_attn", "cam_spread", "cam_spread_unit"],
             true,
         ),
         (

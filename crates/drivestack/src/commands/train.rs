@@ -186,7 +186,8 @@ pub struct EvalArgs {
     /// The evaluated split.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Where eval.csv and eval.txt go (default: the --checkpoint directory as given, i.e. the run directory).
+    /// Where eval.csv, eval.txt and plans.csv go (default: the --checkpoint directory as given, i.e. the run
+    /// directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Neighbours of the ego-knn baseline.
