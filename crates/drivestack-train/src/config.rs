@@ -24,7 +24,7 @@ pub enum MseMode {
 /// The decoder reads each camera token through a per-position RMSNorm, so a token's length carries nothing the
 /// decoder uses; the raw MSE of the paper's formula then has a free minimiser in a vision tower trained from
 /// scratch: shrinking every token shrinks `L_mask` quadratically at no cost to the action loss (measured: the
-/// raw loss fell 4.7 → 0.1 in 200 steps while its ratio to the tokens' spread stayed at ~3, and the directions'
+/// raw loss fell 4.7 → 0.09 in 200 steps while its ratio to the tokens' spread stayed at 3–5, and the directions'
 /// spread fell 0.33 → 0.0001: one output whatever the image). Comparing directions closes that route; the
 /// constant solution is still reached later (the directions' spread near 0.001 after ~600 steps), so this
 /// delays the collapse rather than preventing it. The paper's tower is pretrained and frozen in stage 1, where

@@ -400,14 +400,15 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
         (ce_r.clone(), ce_r)
     };
     terms.ce_r = value(&ce_r);
-    if let Some(z) = &out.camera_embeddings {
-        let real = if paired { rows(z.clone(), 0, 2) } else { z.clone() };
-        let unit = crate::losses::token_spread(unit_tokens(real.clone()));
-        terms.cam_spread = crate::losses::token_spread(real)
-            .zip(unit)
+    // The tokens' directions, once: the spread diagnostic reads them in every mode, `TokenNorm::Unit` aligns them.
+    let cam = out.camera_embeddings.map(|z| (unit_tokens(z.clone()), z));
+    if let Some((zu, z)) = &cam {
+        let real = |t: &Tensor<3>| if paired { rows(t.clone(), 0, 2) } else { t.clone() };
+        terms.cam_spread = crate::losses::token_spread(real(z))
+            .zip(crate::losses::token_spread(real(zu)))
             .map(|(r, u)| (r.into_scalar::<f32>() as f64, u.into_scalar::<f32>() as f64, members.len()));
     }
-    if let Some(z) = out.camera_embeddings.filter(|_| paired && l.mse != MseMode::Off) {
+    if let Some((zu, z)) = cam.filter(|_| paired && l.mse != MseMode::Off) {
         let n_cam = z.dims()[1];
         let weights: Vec<Vec<f32>> = members
             .iter()
@@ -418,7 +419,7 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
             .collect();
         let z = match l.token_norm {
             TokenNorm::Raw => z,
-            TokenNorm::Unit => unit_tokens(z),
+            TokenNorm::Unit => zu,
         };
         let lm = masked_mse(rows(z.clone(), 0, 2), rows(z, 1, 2), &weights)?;
         terms.l_mask = value(&lm);
