@@ -47,7 +47,7 @@ use crate::run::{
     read_json, read_weights, write_json, write_weights, RunDir, ACTOR_DIR, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR,
 };
 use crate::sample::{build_samples, Sample, SceneSource};
-use crate::sft::{balanced_chunks, grad_norm, optimizer};
+use crate::sft::{balanced_chunks, grad_norm, optimizer, run_workers};
 
 /// The data of a stage-2 run.
 pub struct RftData<'a> {
@@ -487,21 +487,10 @@ impl<'c> Trainer<'c> {
             step: self.state.step,
         };
         let (policy, reference, device) = (&self.policy, &self.reference, &self.device);
-        let results: Vec<Result<WorkerOut>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = chunks
-                .iter()
-                .map(|chunk| {
-                    let replica = policy.clone().fork(device);
-                    let reference = reference.clone();
-                    let cx = &cx;
-                    scope.spawn(move || worker_step(&replica, &reference, cx, chunk))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Err(TrainError::Input("a training thread panicked".into()))))
-                .collect()
-        });
+        let replicas: Vec<(Actor, Actor, &[usize])> =
+            chunks.iter().map(|chunk| (policy.clone().fork(device), reference.clone(), *chunk)).collect();
+        let cx = &cx;
+        let results = run_workers(replicas, |(replica, reference, chunk)| worker_step(&replica, &reference, cx, chunk));
         let mut acc = GradientsAccumulator::new();
         let mut groups = Vec::with_capacity(picked.len());
         for r in results {

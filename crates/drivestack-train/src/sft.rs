@@ -27,6 +27,7 @@ use drivestack_tokenizer::{fit, ActionTokenizer, FitConfig, TOKENS_PER_TRAJECTOR
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BevSwitch, Budget, MseMode, OptimConfig, SftConfig, TokenNorm, Trainable};
@@ -337,6 +338,21 @@ pub(crate) fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
         at += len;
     }
     out
+}
+
+/// Runs one data-parallel worker per item, in order, on the thread pool the backend's kernels use: a kernel's
+/// parallel loop then runs inline on its worker's thread instead of being queued to the pool from outside it
+/// (with a worker per core, every kernel waited on a cross-thread hand-off; `drivestack bench train`: 862 / 742
+/// ms per step with a thread per worker, 619 / 544 ms on the pool, the runs interleaved). A panicking worker
+/// is an error, not a crash.
+pub(crate) fn run_workers<W: Send, T: Send>(items: Vec<W>, work: impl Fn(W) -> Result<T> + Sync) -> Vec<Result<T>> {
+    items
+        .into_par_iter()
+        .map(|item| {
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(item)))
+                .unwrap_or_else(|_| Err(TrainError::Input("a training thread panicked".into())))
+        })
+        .collect()
 }
 
 /// The loss terms of a batch (each the batch mean), as host numbers.
@@ -677,20 +693,10 @@ impl<'c> Trainer<'c> {
             layers: &self.layers,
         };
         let (actor, device) = (&self.actor, &self.device);
-        let results: Vec<Result<WorkerStep>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = chunks
-                .iter()
-                .map(|chunk| {
-                    let replica = actor.clone().fork(device);
-                    let cx = &cx;
-                    scope.spawn(move || worker_step(&replica, cx, chunk))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Err(TrainError::Input("a training thread panicked".into()))))
-                .collect()
-        });
+        let replicas: Vec<(Actor, &[usize])> =
+            chunks.iter().map(|chunk| (actor.clone().fork(device), *chunk)).collect();
+        let cx = &cx;
+        let results = run_workers(replicas, |(replica, chunk)| worker_step(&replica, cx, chunk));
         let mut acc = GradientsAccumulator::new();
         let mut terms = Terms::default();
         for r in results {

@@ -4,7 +4,7 @@
 
 use burn::module::{Module, Param};
 use burn::tensor::module::{conv2d, interpolate, max_pool2d};
-use burn::tensor::ops::{ConvOptions, InterpolateMode, InterpolateOptions, MaxPoolOptions};
+use burn::tensor::ops::{ConvOptions, InterpolateMode, InterpolateOptions, MaxPoolOptions, PadMode};
 use burn::tensor::{activation, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -93,10 +93,45 @@ impl Conv {
 
     /// `[B, in, H, W] -> [B, out, H', W']`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [_, inp, k, _] = self.weight.dims();
+        if inp <= SPACE_TO_DEPTH_MAX_INPUTS && k > 1 && self.stride > 1 {
+            return self.forward_space_to_depth(x);
+        }
         let opts = ConvOptions::new([self.stride; 2], [self.pad; 2], [1, 1], 1);
         conv2d(x, self.weight.val(), Some(self.bias.val()), opts)
     }
+
+    /// The same strided convolution over a space-to-depth view: the input's `s × s` pixel blocks become
+    /// channels and the `k × k` kernel a `⌈k/s⌉ × ⌈k/s⌉` stride-1 one (zero taps beyond `k`). The CPU
+    /// backend's convolution handles a 3-channel strided input slowly (the `small` preset's 7×7 stride-2 stem
+    /// over 4 cameras took ~20 ms, about 2 GFLOP/s); with `3·s²` channels and unit stride it takes its fast
+    /// path. Same weights, same values.
+    fn forward_space_to_depth(&self, x: Tensor<4>) -> Tensor<4> {
+        let [b, inp, h, w] = x.dims();
+        let [out, _, k, _] = self.weight.dims();
+        let (s, p) = (self.stride, self.pad);
+        let kq = k.div_ceil(s);
+        let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+        // Extent the blocks cover: every tap of every output pixel, rounded up to whole blocks.
+        let (eh, ew) = (s * (ho - 1 + kq), s * (wo - 1 + kq));
+        let x = x.pad([(p, 0), (p, 0)], PadMode::Constant(0.0));
+        let grow = |have: usize, want: usize| want.saturating_sub(have);
+        let x = x.pad([(0, grow(h + p, eh)), (0, grow(w + p, ew))], PadMode::Constant(0.0));
+        let x = x.narrow(2, 0, eh).narrow(3, 0, ew);
+        let x = x.reshape([b, inp, eh / s, s, ew / s, s]).permute([0, 1, 3, 5, 2, 4]).reshape([
+            b,
+            inp * s * s,
+            eh / s,
+            ew / s,
+        ]);
+        let wgt = self.weight.val().pad([(0, kq * s - k), (0, kq * s - k)], PadMode::Constant(0.0));
+        let wgt = wgt.reshape([out, inp, kq, s, kq, s]).permute([0, 1, 3, 5, 2, 4]).reshape([out, inp * s * s, kq, kq]);
+        conv2d(x, wgt, Some(self.bias.val()), ConvOptions::new([1, 1], [0, 0], [1, 1], 1))
+    }
 }
+
+/// Convolutions with at most this many input channels (the stem) and a stride above 1 run as [`Conv::forward_space_to_depth`].
+const SPACE_TO_DEPTH_MAX_INPUTS: usize = 4;
 
 /// A ResNet bottleneck: 1×1 reduce, 3×3 (strided), 1×1 expand, plus the (projected) shortcut.
 #[derive(Module, Debug)]
@@ -196,5 +231,36 @@ impl Backbone {
         }
         merged.reverse();
         merged.into_iter().zip(&self.output).map(|(p, conv)| conv.forward(p)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::module::conv2d;
+    use burn::tensor::ops::ConvOptions;
+    use burn::tensor::{Distribution, Tensor};
+
+    use super::super::super::init::Init;
+    use super::Conv;
+
+    /// The space-to-depth stem is the backend's convolution, value for value (odd sizes, both strides).
+    #[test]
+    fn the_space_to_depth_convolution_is_the_convolution() {
+        let dev = crate::cpu_device();
+        for (inp, k, stride, (h, w)) in [(3, 7, 2, (21usize, 34usize)), (3, 3, 2, (9, 8)), (2, 5, 2, (10, 11))] {
+            let mut init = Init::new(5, &dev);
+            let conv = Conv::new(&mut init, inp, 6, k, stride, 1.0);
+            let conv = Conv {
+                bias: burn::module::Param::from_tensor(Tensor::random([6], Distribution::Default, &dev)),
+                ..conv
+            };
+            let x = Tensor::<4>::random([2, inp, h, w], Distribution::Normal(0.0, 1.0), &dev);
+            let got = conv.forward(x.clone());
+            let opts = ConvOptions::new([stride; 2], [k / 2; 2], [1, 1], 1);
+            let want = conv2d(x, conv.weight.val(), Some(conv.bias.val()), opts);
+            assert_eq!(got.dims(), want.dims());
+            let diff = (got - want).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-4, "inp {inp} k {k} stride {stride}: max |diff| {diff}");
+        }
     }
 }
