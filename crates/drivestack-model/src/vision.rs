@@ -71,6 +71,8 @@ pub struct VisionOutput {
     pub embeds: Tensor<2>,
     /// DeepStack features, one `[n_tokens, D]` per tap.
     pub deepstack: Vec<Tensor<2>>,
+    /// The last block's output `[n_patches, D_v]`, what the main merger reads.
+    pub hidden: Tensor<2>,
 }
 
 impl Merger {
@@ -293,13 +295,13 @@ impl VisionTower {
             }
         }
         deepstack.sort_by_key(|(k, _)| *k);
-        let (embeds, normed) = self.merger.forward(h);
+        let (embeds, normed) = self.merger.forward(h.clone());
         if let Some(t) = trace {
             if let Some(nm) = &normed {
                 t.put("vision.merger.norm", nm);
             }
             t.put("vision.merger.out", &embeds);
         }
-        Ok(VisionOutput { embeds, deepstack: deepstack.into_iter().map(|(_, f)| f).collect() })
+        Ok(VisionOutput { embeds, deepstack: deepstack.into_iter().map(|(_, f)| f).collect(), hidden: h })
     }
 }

@@ -38,6 +38,21 @@ pub enum TokenNorm {
     Unit,
 }
 
+/// Which parameters `L_mask`'s gradient trains.
+///
+/// The paper's stage 1 starts from a pretrained vision tower and trains the projection (§3.3); a from-scratch
+/// tower under `L_mask` can meet it by mapping every image to one output (see [`TokenNorm`]). With `merger`
+/// the tower learns from the action losses alone and `L_mask` trains the merger that projects its output into
+/// the decoder: the values of every term are the same as with `all`, only where `L_mask`'s gradient goes differs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MaskGrad {
+    /// Tower and merger (the formula with the tower trainable).
+    All,
+    /// The merger only (the tower's output is detached in `L_mask`).
+    Merger,
+}
+
 /// Where BEV information enters the decoder (Table VI rows a–c).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -75,6 +90,8 @@ pub struct LossConfig {
     pub mse: MseMode,
     /// What `L_mask` compares: the tokens as the merger writes them, or their directions.
     pub token_norm: TokenNorm,
+    /// Which parameters `L_mask` trains.
+    pub mask_grad: MaskGrad,
     /// The action-to-vision attention distillation (needs `raster_images`).
     pub attn_distill: bool,
 }
@@ -92,6 +109,7 @@ impl Default for LossConfig {
             raster_images: true,
             mse: MseMode::Masked,
             token_norm: TokenNorm::Unit,
+            mask_grad: MaskGrad::All,
             attn_distill: true,
         }
     }

@@ -28,7 +28,9 @@ pub mod schedule;
 pub mod sft;
 pub mod sweep;
 
-pub use config::{BevSwitch, Budget, InitConfig, MseMode, RftConfig, RftTrainable, SftConfig, TokenNorm, Trainable};
+pub use config::{
+    BevSwitch, Budget, InitConfig, MaskGrad, MseMode, RftConfig, RftTrainable, SftConfig, TokenNorm, Trainable,
+};
 pub use critic_train::{train_critic, CriticHooks, CriticMetrics, CriticOutcome, CriticTrainConfig};
 pub use error::{Result, TrainError};
 pub use rft::{train_rft, RftData, RftHooks, RftMetrics, RftOutcome};

@@ -30,7 +30,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BevSwitch, Budget, MseMode, OptimConfig, SftConfig, TokenNorm, Trainable};
+use crate::config::{BevSwitch, Budget, MaskGrad, MseMode, OptimConfig, SftConfig, TokenNorm, Trainable};
 use crate::error::{Result, TrainError};
 use crate::losses::{attention_kl, camera_attention, masked_mse, rows, unit_tokens};
 use crate::run::{read_json, read_weights, write_json, write_weights, RunDir, CHECKPOINT_FORMAT_VERSION, CODEBOOK_DIR};
@@ -398,6 +398,7 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
         attention_layers: if paired && l.attn_distill { layers.to_vec() } else { Vec::new() },
         // Always: the MSE needs them, and the spread diagnostic reads them in every mode.
         camera_embeddings: true,
+        camera_embeddings_merger_only: l.mask_grad == MaskGrad::Merger,
         ..Default::default()
     };
     let out = actor.forward_batch(tok, &items, &req)?;
@@ -968,6 +969,43 @@ mod tests {
         // The BEV switch changes the actor, so every term moves.
         let no_bev = first("no_bev", &|c| c.bev = BevSwitch::None);
         assert_ne!(no_bev.ce_r, full.ce_r);
+    }
+
+    /// `mask_grad = "merger"` changes where `L_mask`'s gradient goes and nothing else: every term has the same
+    /// value, the merger's gradient is the same (it receives `L_mask` in both modes), the tower's differs by
+    /// exactly `L_mask`'s share.
+    #[test]
+    fn mask_grad_merger_keeps_l_mask_out_of_the_tower() {
+        let (scenes, maps) = world();
+        let data = data(&scenes, &maps);
+        let host = |g: Option<Tensor<2>>| g.expect("a gradient").into_data().try_to_vec::<f32>().expect("f32");
+        let run = |mode: MaskGrad, lambda_mask: f64| {
+            let mut c = tiny(1);
+            c.loss.mask_grad = mode;
+            c.loss.lambda_mask = lambda_mask;
+            let t = Trainer::in_memory(&c, &data).expect("a trainer");
+            let cx = StepContext { tok: &t.tok, samples: &t.train, total: 2, cfg: &c, layers: &t.layers };
+            let ws = worker_step(&t.actor, &cx, &[0, 1]).expect("a step");
+            let v = &t.actor.vlm.visual;
+            let tower = host(ws.grads.get::<2>(v.blocks[0].fc1.weight.id));
+            let merger = host(ws.grads.get::<2>(v.merger.fc2.weight.id));
+            (ws.terms, tower, merger)
+        };
+        let max_diff = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let (all, tower_all, merger_all) = run(MaskGrad::All, 0.02);
+        let (only, tower_only, merger_only) = run(MaskGrad::Merger, 0.02);
+        // The tower's gradient without L_mask: what `merger` leaves it.
+        let (_, tower_none, _) = run(MaskGrad::All, 0.0);
+        assert_eq!((all.ce_r, all.ce_m, all.l_attn), (only.ce_r, only.ce_m, only.l_attn));
+        assert!((all.l_mask - only.l_mask).abs() < 1e-9, "{} against {}", all.l_mask, only.l_mask);
+        let scale = merger_all.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        assert!(max_diff(&merger_all, &merger_only) <= 1e-5 * scale, "the merger trains on L_mask in both modes");
+        let moved = max_diff(&tower_all, &tower_only);
+        assert!(moved > 0.0, "with `all`, L_mask reaches the tower");
+        assert!(
+            max_diff(&tower_only, &tower_none) <= 1e-3 * moved,
+            "with `merger` the tower's gradient is L_mask-free"
+        );
     }
 
     /// Every float parameter of `m`, flattened in visiting order.

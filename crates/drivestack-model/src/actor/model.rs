@@ -99,6 +99,10 @@ pub struct ActorRequest {
     pub attention_layers: Vec<usize>,
     /// The camera-token embeddings after the merger (what the sequence receives).
     pub camera_embeddings: bool,
+    /// Returns those embeddings as the merger's output on the tower's detached output: the same values, but a
+    /// loss on them trains the merger (the projection) and not the vision tower (stage 1's
+    /// `mask_grad = "merger"`; the paper's stage 1 trains the projection with the tower frozen, §3.3).
+    pub camera_embeddings_merger_only: bool,
     /// Turns every DeepStack add off (camera and BEV), for ablations and tests.
     pub no_deepstack: bool,
 }
@@ -463,6 +467,11 @@ impl Actor {
         let vis = self.encode_fronts(fronts)?;
         let n_cam = layout.camera.len();
         let cam = vis.embeds.reshape([b, n_cam, d]);
+        let cam_out = if req.camera_embeddings && req.camera_embeddings_merger_only {
+            self.vlm.visual.merger.forward(vis.hidden.clone().detach()).0.reshape([b, n_cam, d])
+        } else {
+            cam.clone()
+        };
         let observations: Vec<&Observation> = items.iter().map(|it| it.obs).collect();
         let bev = self.encode_bev_batch(&observations)?;
         let bev_tokens = match (&bev, &self.bev_merger) {
@@ -478,7 +487,7 @@ impl Actor {
             let f = tensor_from(f, [items.len(), 1, EGO_FEATURES], &device);
             parts.push((pos..pos + 1, per_row(e.fc2.forward(gelu_erf(e.fc1.forward(f))))));
         }
-        parts.push((layout.camera.clone(), cam.clone()));
+        parts.push((layout.camera.clone(), cam));
         if let Some(t) = bev_tokens {
             parts.push((layout.bev.clone(), t));
         }
@@ -505,7 +514,7 @@ impl Actor {
             padding,
             h,
             deepstack: DeepStackInput { placed },
-            camera_embeddings: cam,
+            camera_embeddings: cam_out,
             bev,
         })
     }
