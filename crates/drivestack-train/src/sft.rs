@@ -342,7 +342,7 @@ pub(crate) fn balanced_chunks(items: &[usize], n: usize) -> Vec<&[usize]> {
 
 /// Runs one data-parallel worker per item, in order, on the thread pool the backend's kernels use: a kernel's
 /// parallel loop then runs inline on its worker's thread instead of being queued to the pool from outside it
-/// (with a worker per core, every kernel waited on a cross-thread hand-off; `drivestack bench train`: 862 / 742
+/// (with a worker per core, every kernel waited on a cross-thread hand-off; `drivestack bench train`: 859 / 747
 /// ms per step with a thread per worker, 619 / 544 ms on the pool, the runs interleaved). A panicking worker
 /// is an error, not a crash.
 pub(crate) fn run_workers<W: Send, T: Send>(items: Vec<W>, work: impl Fn(W) -> Result<T> + Sync) -> Vec<Result<T>> {
