@@ -114,9 +114,9 @@ impl Conv {
         let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
         // Extent the blocks cover: every tap of every output pixel, rounded up to whole blocks.
         let (eh, ew) = (s * (ho - 1 + kq), s * (wo - 1 + kq));
-        let x = x.pad([(p, 0), (p, 0)], PadMode::Constant(0.0));
-        let grow = |have: usize, want: usize| want.saturating_sub(have);
-        let x = x.pad([(0, grow(h + p, eh)), (0, grow(w + p, ew))], PadMode::Constant(0.0));
+        // One pad: `p` before, and after as much as the extent needs (it may need less than `p`: then cut).
+        let after = |have: usize, want: usize| want.saturating_sub(have + p);
+        let x = x.pad([(p, after(h, eh)), (p, after(w, ew))], PadMode::Constant(0.0));
         let x = x.narrow(2, 0, eh).narrow(3, 0, ew);
         let x = x.reshape([b, inp, eh / s, s, ew / s, s]).permute([0, 1, 3, 5, 2, 4]).reshape([
             b,
@@ -243,7 +243,8 @@ mod tests {
     use super::super::super::init::Init;
     use super::Conv;
 
-    /// The space-to-depth stem is the backend's convolution, value for value (odd sizes, both strides).
+    /// The space-to-depth stem is the backend's convolution, value for value (stride 2, kernels 7 / 3 / 5, odd and
+    /// even sizes, 2–3 channels: every case takes the space-to-depth path).
     #[test]
     fn the_space_to_depth_convolution_is_the_convolution() {
         let dev = crate::cpu_device();
