@@ -132,6 +132,9 @@ pub struct CandidateReport {
     pub sampled_driving_reward: f64,
     /// Share of the sampled candidates that do not decode.
     pub sampled_invalid_share: f64,
+    /// The critic-free choices among the same candidates, scored like planners: the medoid (the candidate
+    /// nearest, in summed ADE, to the others) and the pose-wise mean of the decodable candidates.
+    pub consensus: Vec<(PlannerScores, Summary)>,
 }
 
 /// The scores of one evaluation.
@@ -213,6 +216,9 @@ impl EvalReport {
             self.scores.iter().zip(&self.summaries).map(|(p, s)| (p.planner.as_str(), s)).collect();
         if let Some(c) = &self.candidates {
             rows.insert(1, (c.best_of_k.planner.as_str(), &c.best_of_k_summary));
+            for (j, (p, s)) in c.consensus.iter().enumerate() {
+                rows.insert(2 + j, (p.planner.as_str(), s));
+            }
         }
         summary_table(&rows)
     }
@@ -393,10 +399,12 @@ pub fn evaluate_checkpoint(
     // One metric cache per scene, for choosing the best candidates and for scoring every planner.
     let caches = metric_caches(set, progress);
     let best = candidates.map(|c| best_candidates(set, &caches, codebook, &sampled, c, opts));
+    let consensus = candidates.map(|c| consensus_plans(set, codebook, &sampled, c.k)).unwrap_or_default();
     let mut planners: Vec<&dyn ScenePlanner> = vec![&actor_planner];
     if let Some((oracle, ..)) = &best {
         planners.push(oracle);
     }
+    planners.extend(consensus.iter().map(|p| p as &dyn ScenePlanner));
     if let Some(g) = &greedy_planner {
         planners.push(g);
     }
@@ -404,7 +412,15 @@ pub fn evaluate_checkpoint(
     let mut scores = evaluate_with_caches(set, &caches, &planners, opts, progress);
     let candidates = best.map(|(_, k, sampled_driving_reward, sampled_invalid_share)| {
         let best_of_k = scores.remove(1);
+        let consensus = (0..consensus.len())
+            .map(|_| {
+                let s = scores.remove(1);
+                let summary = s.summary();
+                (s, summary)
+            })
+            .collect();
         CandidateReport {
+            consensus,
             k,
             best_of_k_summary: best_of_k.summary(),
             best_of_k,
@@ -425,6 +441,60 @@ pub(crate) fn fit_baselines(train: &[Scene], knn: usize) -> Result<Vec<Box<dyn S
         .map(|b| b.planner(train, knn))
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))
+}
+
+/// Mean distance between two plans' positions (ADE).
+fn plan_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    let n = a.len().min(b.len()).max(1);
+    a.iter().zip(b).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).sum::<f64>() / n as f64
+}
+
+/// The medoid of `plans`: the one with the least summed distance to the others (minimum Bayes risk under ADE;
+/// the first of equals).
+pub fn medoid(plans: &[Vec<[f64; 3]>]) -> Option<usize> {
+    let cost = |i: usize| plans.iter().map(|q| plan_distance(&plans[i], q)).sum::<f64>();
+    (0..plans.len()).min_by(|&i, &j| cost(i).total_cmp(&cost(j)))
+}
+
+/// The pose-wise mean of `plans` (headings averaged as unit vectors); `None` when empty.
+pub fn mean_plan(plans: &[Vec<[f64; 3]>]) -> Option<Vec<[f64; 3]>> {
+    let first = plans.first()?;
+    let n = plans.len() as f64;
+    Some(
+        (0..first.len())
+            .map(|t| {
+                let (mut x, mut y, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
+                for p in plans {
+                    x += p[t][0];
+                    y += p[t][1];
+                    s += p[t][2].sin();
+                    c += p[t][2].cos();
+                }
+                [x / n, y / n, s.atan2(c)]
+            })
+            .collect(),
+    )
+}
+
+/// The critic-free choices among each scene's candidates: the medoid and the mean of the decodable ones. They
+/// read only the candidates, never the scene.
+pub(crate) fn consensus_plans(
+    set: &SceneSet,
+    codebook: &ActionTokenizer,
+    lists: &[Vec<Vec<u32>>],
+    k: usize,
+) -> Vec<Precomputed> {
+    let (mut med, mut avg) = (BTreeMap::new(), BTreeMap::new());
+    for (scene, list) in set.scenes.iter().zip(lists) {
+        let plans: Vec<Vec<[f64; 3]>> = list.iter().filter_map(|ids| candidate_plan(codebook, ids)).collect();
+        let none = || Arc::new(TrainError::Input(format!("scene {}: none of the {k} candidates decodes", scene.token)));
+        med.insert(scene.token.clone(), medoid(&plans).map(|i| plans[i].clone()).ok_or_else(none));
+        avg.insert(scene.token.clone(), mean_plan(&plans).ok_or_else(none));
+    }
+    vec![
+        Precomputed { name: format!("medoid of {k}"), plans: med },
+        Precomputed { name: format!("mean of {k}"), plans: avg },
+    ]
 }
 
 /// The map of `scene`, which the set must have loaded.
@@ -495,4 +565,29 @@ pub(crate) fn best_candidates(
     }
     let mean = |x: f64| if n == 0 { 0.0 } else { x / n as f64 };
     (Precomputed { name: format!("best-of-{} oracle", c.k), plans }, c.k, mean(sum), mean(invalid as f64))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{mean_plan, medoid};
+
+    fn line(y: f64) -> Vec<[f64; 3]> {
+        (1..=8).map(|t| [t as f64, y * t as f64, 0.0]).collect()
+    }
+
+    #[test]
+    fn the_medoid_is_the_plan_nearest_the_others_and_the_mean_averages_poses() {
+        // Three plans bending left by 0, 0.1 and 1 m per pose: the middle one is nearest the other two.
+        let plans = vec![line(0.0), line(1.0), line(0.1)];
+        assert_eq!(medoid(&plans), Some(2));
+        assert_eq!(medoid(&plans[..1]), Some(0));
+        assert_eq!(medoid(&[]), None);
+        let mean = mean_plan(&plans).expect("non-empty");
+        assert!((mean[7][1] - 8.0 * 1.1 / 3.0).abs() < 1e-12 && (mean[7][0] - 8.0).abs() < 1e-12);
+        // Headings average as directions: +170° and −170° give 180°, not 0°.
+        let turn = |h: f64| vec![[0.0, 0.0, h.to_radians()]];
+        let m = mean_plan(&[turn(170.0), turn(-170.0)]).expect("non-empty");
+        assert!((m[0][2].abs() - std::f64::consts::PI).abs() < 1e-9, "{}", m[0][2]);
+        assert!(mean_plan(&[]).is_none());
+    }
 }

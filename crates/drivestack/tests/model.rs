@@ -175,6 +175,10 @@ fn train_sft_resumes_and_eval_prints_one_summary() {
     let best = w["best_of_k"].as_object().expect("best_of_k is an object");
     assert_eq!(best.len(), keys.len(), "{w}");
     assert_eq!(best["scenes"], v["scenes"]);
+    // The critic-free choices among the same candidates: the medoid and the mean, each a full summary.
+    let consensus = w["consensus"].as_object().expect("consensus is an object");
+    assert_eq!(consensus.keys().collect::<Vec<_>>(), ["mean of 3", "medoid of 3"], "{w}");
+    assert!(consensus.values().all(|c| c["scenes"] == v["scenes"] && c["epdms"].as_f64().is_some()), "{w}");
     for key in ["sampled_driving_reward", "sampled_invalid_share"] {
         let x = w[key].as_f64().unwrap_or_else(|| panic!("`{key}` is not a number: {w}"));
         assert!((0.0..=1.0).contains(&x), "`{key}` = {x}");

@@ -740,6 +740,9 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
             v["best_of_k"] = keys(&c.best_of_k_summary);
             v["sampled_driving_reward"] = c.sampled_driving_reward.into();
             v["sampled_invalid_share"] = c.sampled_invalid_share.into();
+            let consensus: serde_json::Map<String, serde_json::Value> =
+                c.consensus.iter().map(|(p, s)| (p.planner.clone(), keys(s))).collect();
+            v["consensus"] = consensus.into();
         }
         println!("{v}");
     } else {
