@@ -20,7 +20,7 @@ use super::bev::{BevEncoder, PreviousBev};
 use super::config::{ActorConfig, BevMode};
 use super::init::Init;
 use super::projector::{new_bev_merger, project};
-use super::prompt::{build_prompt, EgoState, PromptLayout, PromptSpec, SpecialIds, EGO_FEATURES};
+use super::prompt::{build_prompt, EgoEncoding, EgoState, PromptLayout, PromptSpec, SpecialIds, EGO_FEATURES};
 use crate::checkpoint::training_weights;
 use crate::error::{ModelError, Result};
 use crate::generate::{decode_rows, GenerateConfig, Generation, LogitsProcessor, Sampler, Sampling};
@@ -157,7 +157,7 @@ pub struct ActorOutput {
     pub bev: Option<Tensor<3>>,
 }
 
-/// The ego-state embedding (used in [`EgoEncoding::Embedding`] and [`EgoEncoding::ScaledEmbedding`]): a 2-layer MLP to the decoder width.
+/// The ego-state embedding (used in [`EgoEncoding::Embedding`]): a 2-layer MLP to the decoder width.
 #[derive(Module, Debug)]
 pub struct EgoEmbedding {
     /// Features -> D.
@@ -270,9 +270,7 @@ impl Actor {
         } else {
             Vec::new()
         };
-        let ego_embed = config
-            .ego
-            .is_embedding()
+        let ego_embed = (config.ego == EgoEncoding::Embedding)
             .then(|| EgoEmbedding { fc1: init.dense(EGO_FEATURES, d, true), fc2: init.dense(d, d, true) });
         Ok(Actor { vlm, bev, bev_merger, bev_deepstack, ego_embed, config, special })
     }
@@ -485,7 +483,7 @@ impl Actor {
         let base = self.vlm.text.embed(&ids, &device);
         let mut parts = Vec::new();
         if let (Some(pos), Some(e)) = (layout.ego, &self.ego_embed) {
-            let f: Vec<f32> = items.iter().flat_map(|it| it.obs.ego.features_for(self.config.ego)).collect();
+            let f: Vec<f32> = items.iter().flat_map(|it| it.obs.ego.features()).collect();
             let f = tensor_from(f, [items.len(), 1, EGO_FEATURES], &device);
             parts.push((pos..pos + 1, per_row(e.fc2.forward(gelu_erf(e.fc1.forward(f))))));
         }

@@ -4,8 +4,7 @@
 //!   trained 160-id tokenizer, 8 scales × 32 codes (the preset's tokenizer has the action tokens added).
 //! * `small` — the CPU demo: D 256, 4 layers, a 2-block vision tower, a 16×16 BEV (4 m cells) from 4 cameras, a
 //!   trained 512-id tokenizer, the tokenizer crate's default 64 scales × 256 codes, and the ego state as one
-//!   learned embedding token, its numbers in units of their spread ([`EgoEncoding::ScaledEmbedding`]; the other
-//!   presets write it as text).
+//!   learned embedding token ([`EgoEncoding::Embedding`]; the other presets write it as text).
 //! * `paper` — Qwen3-VL-4B + ResNet-50/FPN BEVFormer (64×64 BEV over ±32 m, 8 NAVSIM cameras, 256-d, 8 heads,
 //!   4 anchors × 2 points), the Qwen tokenizer with the action tokens appended. Never allocated in tests: the
 //!   weights come from a Hugging Face checkpoint ([`Actor::from_pretrained`](super::Actor::from_pretrained)).
@@ -145,10 +144,7 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
             // tokens (the trained tokenizer splits `5.3` into three): after the same 650 SFT steps of the
             // first SFT recipe (the example that `drivestack-train` replaced), held-out ADE / FDE 0.64 / 1.30 m against 1.02 / 2.37 m with the
             // text form (EPDMS 0.742 against 0.710; both while a tied head still drifted from the embedding).
-            // In units of their spread: with the raw units the actor turned, on its own training scenes, where the
-            // expert drives straight (56 of 1,025 on world 1, seed 7) and took 22 of 163 curves to the wrong
-            // side; scaled, 7 and 3, train-split EPDMS 0.826 against 0.788 (test EPDMS the same within the spread).
-            small.config.ego = EgoEncoding::ScaledEmbedding;
+            small.config.ego = EgoEncoding::Embedding;
             Ok(small)
         }
         "paper" => {

@@ -38,30 +38,9 @@ pub enum EgoEncoding {
     /// As text: speed, acceleration and the 4-frame pose history with one decimal (the default: it needs no new
     /// parameters, so a pretrained checkpoint reads it from the first step).
     Text,
-    /// As one `<|ego_state|>` token whose embedding an MLP computes from the same numbers
-    /// ([`EgoState::features`]: speed and positions in tens of metres, headings in radians).
+    /// As one `<|ego_state|>` token whose embedding an MLP computes from the same numbers.
     Embedding,
-    /// As [`EgoEncoding::Embedding`], each number in units of its spread ([`EgoState::scaled_features`]). In the
-    /// raw units the history's lateral offsets and headings, the only inputs that tell a curve from a straight
-    /// road, are 10–100 times smaller than speed and the longitudinal offsets (on the benchmark's world:
-    /// spreads 0.004–0.07 against 0.3–0.7), and the `small` actor trained on them ignored the road's curve on
-    /// its own training scenes.
-    ScaledEmbedding,
 }
-
-impl EgoEncoding {
-    /// Whether the ego state is one embedded token (either scale).
-    pub fn is_embedding(self) -> bool {
-        matches!(self, EgoEncoding::Embedding | EgoEncoding::ScaledEmbedding)
-    }
-}
-
-/// The units of [`EgoState::scaled_features`], in the order of [`EgoState::features`]'s physical quantities:
-/// speed (m/s), acceleration (m/s²), then per history frame (oldest first) x, y (m) and heading (rad). Each is
-/// the quantity's spread (standard deviation, rounded) over the scenes of a 16-log world of the benchmark's
-/// defaults; the current frame is the origin, so its slots are 0 whatever the unit.
-pub const EGO_UNITS: [f32; EGO_FEATURES] =
-    [3.5, 0.75, 0.25, 5.0, 0.3, 0.075, 3.5, 0.14, 0.05, 1.75, 0.04, 0.025, 1.0, 1.0, 1.0];
 
 /// The ego state of one observation, in the current ego frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,24 +75,6 @@ impl EgoState {
             v.extend([p[0] as f32 / 10.0, p[1] as f32 / 10.0, p[2] as f32]);
         }
         v
-    }
-
-    /// The same 15 numbers, each divided by its unit in [`EGO_UNITS`] (spreads near 1).
-    pub fn scaled_features(&self) -> Vec<f32> {
-        let mut v = vec![self.speed as f32, self.acceleration[0] as f32, self.acceleration[1] as f32];
-        for p in &self.history {
-            v.extend([p[0] as f32, p[1] as f32, p[2] as f32]);
-        }
-        v.iter().zip(EGO_UNITS).map(|(x, u)| x / u).collect()
-    }
-
-    /// The numbers the ego embedding of `encoding` reads (empty for [`EgoEncoding::Text`]).
-    pub fn features_for(&self, encoding: EgoEncoding) -> Vec<f32> {
-        match encoding {
-            EgoEncoding::Text => Vec::new(),
-            EgoEncoding::Embedding => self.features(),
-            EgoEncoding::ScaledEmbedding => self.scaled_features(),
-        }
     }
 
     /// The ego state as prompt text.
@@ -310,7 +271,7 @@ pub fn build_prompt(
             text(&mut out, &spec.ego.text())?;
             out.pad_at = out.ids.len();
         }
-        EgoEncoding::Embedding | EgoEncoding::ScaledEmbedding => {
+        EgoEncoding::Embedding => {
             text(&mut out, "Ego state: ")?;
             out.ego = Some(out.ids.len());
             special(&mut out, ids.ego);
@@ -418,30 +379,4 @@ pub fn add_action_tokens(tok: &TextTokenizer, vocab: &Vocabulary) -> Result<Text
         }
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn scaled_features_are_the_raw_numbers_in_units_of_their_spread() {
-        let ego = EgoState {
-            speed: 7.0,
-            acceleration: [-1.5, 0.5],
-            history: [[-10.0, -0.6, 0.15], [-7.0, -0.28, 0.1], [-3.5, -0.08, 0.05], [0.0, 0.0, 0.0]],
-        };
-        let s = ego.scaled_features();
-        let expect = [2.0, -2.0, 2.0, -2.0, -2.0, 2.0, -2.0, -2.0, 2.0, -2.0, -2.0, 2.0, 0.0, 0.0, 0.0];
-        assert_eq!(s.len(), EGO_FEATURES);
-        for (k, (a, b)) in s.iter().zip(expect).enumerate() {
-            assert!((a - b).abs() < 1e-5, "feature {k}: {a} against {b}");
-        }
-        // The raw form keeps its units (tens of metres, radians): the lateral offset 0.6 m reads 0.06 there.
-        assert!((ego.features()[4] + 0.06).abs() < 1e-6);
-        assert_eq!(ego.features_for(EgoEncoding::ScaledEmbedding), s);
-        assert_eq!(ego.features_for(EgoEncoding::Embedding), ego.features());
-        assert!(ego.features_for(EgoEncoding::Text).is_empty());
-        assert!(EgoEncoding::ScaledEmbedding.is_embedding() && !EgoEncoding::Text.is_embedding());
-    }
 }

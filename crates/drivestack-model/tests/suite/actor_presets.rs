@@ -77,9 +77,8 @@ fn every_preset_validates_and_the_small_actor_runs() {
     assert_eq!(out.layout.bev.len(), 64);
     assert_eq!(out.hidden.expect("hidden").dims(), [1, out.layout.ids.len(), 256]);
     assert_eq!(out.bev.expect("bev").dims(), [1, 256, 64]);
-    // The small preset reads the ego state from one embedded token (its numbers in units of their spread), the
-    // others from text.
-    assert_eq!(p.config.ego, EgoEncoding::ScaledEmbedding);
+    // The small preset reads the ego state from one embedded token, the others from text.
+    assert_eq!(p.config.ego, EgoEncoding::Embedding);
     let ego = out.layout.ego.expect("the small prompt has an ego token");
     assert_eq!(out.layout.ids[ego], p.special.ego);
     assert_eq!(preset("tiny").expect("tiny").config.ego, EgoEncoding::Text);
