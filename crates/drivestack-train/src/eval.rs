@@ -268,10 +268,11 @@ pub fn scene_seed(base: u64, index: usize) -> u64 {
 }
 
 /// How many times [`evaluate_checkpoint`] calls its `progress` for `scenes` scenes: once per planned scene,
-/// once per metric cache, and once per scene and scored planner (the actor, the oracle with candidates, the
-/// greedy plan beside a critic's choice, the baselines).
+/// once per metric cache, and once per scene and scored planner (the actor, with candidates the oracle and the
+/// two consensus choices, the greedy plan beside a critic's choice, the baselines).
 pub fn progress_steps(scenes: usize, with_candidates: bool, with_critic: bool) -> u64 {
-    let planners = 1 + usize::from(with_candidates || with_critic) + usize::from(with_critic) + Baseline::ALL.len();
+    let candidates = 3 * usize::from(with_candidates || with_critic);
+    let planners = 1 + candidates + usize::from(with_critic) + Baseline::ALL.len();
     (scenes * (2 + planners)) as u64
 }
 
