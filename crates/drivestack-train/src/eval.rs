@@ -399,8 +399,10 @@ pub fn evaluate_checkpoint(
     let baselines = fit_baselines(train, knn)?;
     // One metric cache per scene, for choosing the best candidates and for scoring every planner.
     let caches = metric_caches(set, progress);
-    let best = candidates.map(|c| best_candidates(set, &caches, codebook, &sampled, c, opts));
-    let consensus = candidates.map(|c| consensus_plans(set, codebook, &sampled, c.k)).unwrap_or_default();
+    // Each candidate decoded once, for the oracle and the consensus rows alike.
+    let decoded = decode_lists(codebook, &sampled);
+    let best = candidates.map(|c| best_candidates(set, &caches, &decoded, c, opts));
+    let consensus = candidates.map(|c| consensus_plans(set, &decoded, c.k)).unwrap_or_default();
     let mut planners: Vec<&dyn ScenePlanner> = vec![&actor_planner];
     if let Some((oracle, ..)) = &best {
         planners.push(oracle);
@@ -444,6 +446,14 @@ pub(crate) fn fit_baselines(train: &[Scene], knn: usize) -> Result<Vec<Box<dyn S
         .map_err(|e| TrainError::Input(format!("fitting ego-knn on the train split: {e}")))
 }
 
+/// A decoded plan: ego-local `[x, y, heading]` per pose.
+pub(crate) type Plan = Vec<[f64; 3]>;
+
+/// Every scene's candidates decoded through the codebook (`None`: the candidate does not decode).
+pub(crate) fn decode_lists(codebook: &ActionTokenizer, lists: &[Vec<Vec<u32>>]) -> Vec<Vec<Option<Plan>>> {
+    lists.iter().map(|list| list.iter().map(|ids| candidate_plan(codebook, ids)).collect()).collect()
+}
+
 /// Mean distance between two plans' positions (ADE).
 fn plan_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     let n = a.len().min(b.len()).max(1);
@@ -479,15 +489,10 @@ pub fn mean_plan(plans: &[Vec<[f64; 3]>]) -> Option<Vec<[f64; 3]>> {
 
 /// The critic-free choices among each scene's candidates: the medoid and the mean of the decodable ones. They
 /// read only the candidates, never the scene.
-pub(crate) fn consensus_plans(
-    set: &SceneSet,
-    codebook: &ActionTokenizer,
-    lists: &[Vec<Vec<u32>>],
-    k: usize,
-) -> Vec<Precomputed> {
+pub(crate) fn consensus_plans(set: &SceneSet, decoded: &[Vec<Option<Plan>>], k: usize) -> Vec<Precomputed> {
     let (mut med, mut avg) = (BTreeMap::new(), BTreeMap::new());
-    for (scene, list) in set.scenes.iter().zip(lists) {
-        let plans: Vec<Vec<[f64; 3]>> = list.iter().filter_map(|ids| candidate_plan(codebook, ids)).collect();
+    for (scene, list) in set.scenes.iter().zip(decoded) {
+        let plans: Vec<Plan> = list.iter().flatten().cloned().collect();
         let none = || Arc::new(TrainError::Input(format!("scene {}: none of the {k} candidates decodes", scene.token)));
         med.insert(scene.token.clone(), medoid(&plans).map(|i| plans[i].clone()).ok_or_else(none));
         avg.insert(scene.token.clone(), mean_plan(&plans).ok_or_else(none));
@@ -512,8 +517,7 @@ pub(crate) fn map_of<'a>(set: &'a SceneSet, scene: &Scene) -> Result<&'a drivest
 pub(crate) fn best_candidates(
     set: &SceneSet,
     caches: &[std::result::Result<MetricCache, PdmError>],
-    codebook: &ActionTokenizer,
-    lists: &[Vec<Vec<u32>>],
+    lists: &[Vec<Option<Plan>>],
     c: CandidateOptions,
     opts: V2Options,
 ) -> (Precomputed, usize, f64, f64) {
@@ -531,9 +535,9 @@ pub(crate) fn best_candidates(
             let cache = PreparedCache::new(cache.as_ref().map_err(scoring)?).map_err(|e| scoring(&e))?;
             let mut best: Option<(f64, Vec<[f64; 3]>)> = None;
             let mut sampled = Vec::new();
-            for (j, ids) in list.iter().enumerate() {
-                let scored = match candidate_plan(codebook, ids) {
-                    Some(plan) => Some((driving_scores(&cache, &plan, Some(opts))?, plan)),
+            for (j, plan) in list.iter().enumerate() {
+                let scored = match plan {
+                    Some(plan) => Some((driving_scores(&cache, plan, Some(opts))?, plan.clone())),
                     None => None,
                 };
                 if j >= first_sampled {

@@ -19,7 +19,7 @@ use drivestack_raster::CameraRenderer;
 use drivestack_scene::dataset::atomic_write;
 
 use crate::error::{Result, TrainError};
-use crate::eval::{best_candidates, fit_baselines, map_of, CandidateOptions, EvalInputs, Precomputed};
+use crate::eval::{best_candidates, decode_lists, fit_baselines, map_of, CandidateOptions, EvalInputs, Precomputed};
 use crate::observe::{observe, weather_of, ImageRoot, ObservationSpec};
 use crate::planner::{is_critic_run, CriticPlanner, PlannerConfig};
 use drivestack_pdm::baselines::Baseline;
@@ -182,7 +182,7 @@ pub fn sweep_k(
                 grammar: planner.grammar,
                 seed,
             };
-            best_candidates(set, &caches, &p.codebook, &lists[k - 1], c, opts).0
+            best_candidates(set, &caches, &decode_lists(&p.codebook, &lists[k - 1]), c, opts).0
         })
         .collect();
     let named: Vec<Precomputed> = settings
