@@ -94,6 +94,15 @@ pub struct LossConfig {
     pub mask_grad: MaskGrad,
     /// The action-to-vision attention distillation (needs `raster_images`).
     pub attn_distill: bool,
+    /// λ_bev, the weight of `L_bev` (0: off, no head): the BEV semantic auxiliary loss, a per-pixel binary
+    /// cross-entropy of a linear head on the BEV map against the current frame's semantic raster (drivable area,
+    /// lane centre lines, boundaries, crosswalks, vehicles, pedestrians, red-light connectors;
+    /// [`crate::bev_target`]). Not a term of the paper's `L_SFT`: the paper's BEV encoder (BEVFormer, supplementary
+    /// "Details of the BEV encoder") comes pretrained on perception and is frozen in stage 1, and this term is that
+    /// supervision for a BEV encoder trained from scratch.
+    pub lambda_bev: f64,
+    /// Raster pixels per BEV cell along each side for `L_bev` (4: 1 m pixels on the `small` preset's 4 m cells).
+    pub bev_px_per_cell: usize,
 }
 
 impl Default for LossConfig {
@@ -111,6 +120,8 @@ impl Default for LossConfig {
             token_norm: TokenNorm::Unit,
             mask_grad: MaskGrad::All,
             attn_distill: true,
+            lambda_bev: 0.0,
+            bev_px_per_cell: 4,
         }
     }
 }
@@ -346,10 +357,21 @@ impl SftConfig {
                 ),
             });
         }
+        if l.lambda_bev > 0.0 && self.bev == BevSwitch::None {
+            return Err(TrainError::Settings {
+                settings: vec!["loss.lambda_bev", "bev"],
+                message: "loss.lambda_bev > 0 supervises the BEV encoder: it needs bev = \"tokens\" or \"deepstack\""
+                    .into(),
+            });
+        }
+        if l.bev_px_per_cell == 0 {
+            return Err(TrainError::setting("loss.bev_px_per_cell", 0, "at least 1"));
+        }
         for (name, v) in [
             ("loss.lambda_meta", l.lambda_meta),
             ("loss.lambda_mask", l.lambda_mask),
             ("loss.lambda_attn", l.lambda_attn),
+            ("loss.lambda_bev", l.lambda_bev),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(TrainError::setting(name, v, "a finite value >= 0"));

@@ -12,6 +12,7 @@
 
 pub mod attention;
 pub mod bench;
+pub mod bev_target;
 pub mod config;
 pub mod critic_data;
 pub mod critic_train;

@@ -1,5 +1,5 @@
 //! Training samples: a scene's observation (rendered once, u8 images), the expert's action ids and, for the
-//! paired pass, the mask weights of the teacher image's camera tokens.
+//! paired pass, the mask weights of the teacher image's camera tokens, and the BEV semantic target of `L_bev`.
 
 use std::collections::BTreeMap;
 
@@ -24,6 +24,8 @@ pub struct Sample {
     pub target: Vec<u32>,
     /// `w_k` of the teacher image's camera tokens (paired samples; empty otherwise).
     pub mask_weights: Vec<f32>,
+    /// The `L_bev` target ([`crate::bev_target`]; empty when the actor has no BEV semantic head).
+    pub bev_target: Vec<u8>,
     /// The balanced sampler's stratum: the driving command and the scene's first perception situation.
     pub stratum: (DrivingCommand, Option<Situation>),
 }
@@ -66,9 +68,13 @@ pub fn build_samples(
                 Some(t) => mask_weights(&teacher_token_means(t, block)?, tau, gamma),
                 None => Vec::new(),
             };
+            let bev_target = match config.bev_semantic {
+                Some(h) => crate::bev_target::bev_target(scene, map, &config.bev, h.sub)?,
+                None => Vec::new(),
+            };
             let situation = Situation::PERCEPTION.iter().copied().find(|p| scene.situations.contains(p));
             let stratum = (obs.command, situation);
-            Ok(Some(Sample { token: scene.token.clone(), obs, target, mask_weights, stratum }))
+            Ok(Some(Sample { token: scene.token.clone(), obs, target, mask_weights, bev_target, stratum }))
         })
         .collect::<Result<_>>()?;
     Ok(built.into_iter().flatten().collect())

@@ -15,7 +15,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use drivestack_model::actor::presets::preset;
-use drivestack_model::actor::{action_cross_entropy, Actor, ActorConfig, ActorRequest, BatchItem, BevMode, SpecialIds};
+use drivestack_model::actor::{
+    action_cross_entropy, Actor, ActorConfig, ActorRequest, BatchItem, BevMode, BevSemantic, SpecialIds,
+};
 use drivestack_model::burn::grad_clipping::GradientClippingConfig;
 use drivestack_model::burn::module::{Module, ModuleVisitor, Param};
 use drivestack_model::burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
@@ -65,6 +67,9 @@ pub struct StepMetrics {
     pub l_mask: Option<f64>,
     /// L_attn (`None` when off).
     pub l_attn: Option<f64>,
+    /// L_bev, the BEV semantic auxiliary loss (`None` when off; [`crate::config::LossConfig::lambda_bev`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub l_bev: Option<f64>,
     /// How much the real pass's camera tokens depend on the image ([`crate::losses::token_spread`], per
     /// worker's samples; `None` with one sample per worker). A diagnostic, not a loss term: with `L_mask` it tells
     /// alignment (spread stays up) from collapse (both fall to ~0).
@@ -214,6 +219,8 @@ pub fn actor_config(cfg: &SftConfig, tokenizer: &ActionTokenizer) -> Result<(Act
         BevSwitch::Tokens => BevMode::InputOnly,
         BevSwitch::Deepstack => BevMode::DeepStack,
     };
+    config.bev_semantic = (cfg.loss.lambda_bev > 0.0)
+        .then_some(BevSemantic { channels: crate::bev_target::BEV_TARGET_CHANNELS, sub: cfg.loss.bev_px_per_cell });
     config.validate()?;
     Ok((config, tok, base.special))
 }
@@ -362,6 +369,7 @@ struct Terms {
     ce_m: f64,
     l_mask: f64,
     l_attn: f64,
+    l_bev: f64,
     /// The camera-token spread (raw, of the directions) and the samples it was measured on (`None`: fewer than
     /// 2 samples).
     cam_spread: Option<(f64, f64, usize)>,
@@ -454,6 +462,16 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
         let la = Tensor::cat(per_layer, 0).mean().reshape([1]);
         terms.l_attn = value(&la);
         loss = loss + la.mul_scalar(l.lambda_attn as f32);
+    }
+    if l.lambda_bev > 0.0 {
+        let logits = out
+            .bev
+            .and_then(|b| actor.bev_semantic_logits(b))
+            .ok_or_else(|| TrainError::Input("loss.lambda_bev > 0 but the actor has no BEV semantic head".into()))?;
+        let targets: Vec<&[u8]> = members.iter().map(|&i| samples[i].bev_target.as_slice()).collect();
+        let lb = crate::bev_target::bev_bce(logits, &targets)?;
+        terms.l_bev = value(&lb);
+        loss = loss + lb.mul_scalar(l.lambda_bev as f32);
     }
     Ok((loss.mul_scalar(share), terms))
 }
@@ -706,6 +724,7 @@ impl<'c> Trainer<'c> {
             terms.ce_m += r.terms.ce_m;
             terms.l_mask += r.terms.l_mask;
             terms.l_attn += r.terms.l_attn;
+            terms.l_bev += r.terms.l_bev;
             if let Some((c, u, m)) = r.terms.cam_spread {
                 // Weighted by samples: the batch's mean over the workers that measured it.
                 let (sum, sum_u, n) = terms.cam_spread.get_or_insert((0.0, 0.0, 0));
@@ -764,6 +783,7 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
     let ce_m_on = l.raster_images;
     let mse_on = l.raster_images && l.mse != MseMode::Off;
     let attn_on = l.raster_images && l.attn_distill && !t.layers.is_empty();
+    let bev_on = l.lambda_bev > 0.0;
     let mut last = None;
     while t.progress() < 1.0 {
         let t0 = Instant::now();
@@ -777,11 +797,13 @@ pub fn train_sft(out: &Path, cfg: &SftConfig, data: &SftData<'_>, hooks: &SftHoo
             loss: terms.ce_r
                 + if ce_m_on { l.lambda_meta * terms.ce_m } else { 0.0 }
                 + if mse_on { l.lambda_mask * terms.l_mask } else { 0.0 }
-                + if attn_on { l.lambda_attn * terms.l_attn } else { 0.0 },
+                + if attn_on { l.lambda_attn * terms.l_attn } else { 0.0 }
+                + if bev_on { l.lambda_bev * terms.l_bev } else { 0.0 },
             ce_r: terms.ce_r,
             ce_m: ce_m_on.then_some(terms.ce_m),
             l_mask: mse_on.then_some(terms.l_mask),
             l_attn: attn_on.then_some(terms.l_attn),
+            l_bev: bev_on.then_some(terms.l_bev),
             cam_spread: terms.cam_spread.map(|(sum, _, n)| sum / n.max(1) as f64),
             cam_spread_unit: terms.cam_spread.map(|(_, sum_u, n)| sum_u / n.max(1) as f64),
             grad_norm: norm,
@@ -969,6 +991,38 @@ mod tests {
         // The BEV switch changes the actor, so every term moves.
         let no_bev = first("no_bev", &|c| c.bev = BevSwitch::None);
         assert_ne!(no_bev.ce_r, full.ce_r);
+        // L_bev adds its term and a head drawn after every other weight: the other terms keep their values, and
+        // the total gains λ_bev · L_bev.
+        let bev = first("bev", &|c| c.loss.lambda_bev = 0.5);
+        assert_eq!(full.l_bev, None);
+        assert_eq!((bev.ce_r, bev.ce_m, bev.l_mask, bev.l_attn), (full.ce_r, full.ce_m, full.l_mask, full.l_attn));
+        let lb = bev.l_bev.expect("L_bev is on");
+        assert!(lb > 0.2 && lb < 3.0, "a fresh head's BCE is near ln 2: {lb}");
+        assert!((bev.loss - full.loss - 0.5 * lb).abs() < 1e-5, "{} against {} + 0.5·{lb}", bev.loss, full.loss);
+    }
+
+    /// `L_bev` trains the BEV encoder: its gradient there changes with the term, and the head gets one.
+    #[test]
+    fn l_bev_reaches_the_bev_encoder() {
+        let (scenes, maps) = world();
+        let data = data(&scenes, &maps);
+        let host = |g: Option<Tensor<2>>| g.expect("a gradient").into_data().try_to_vec::<f32>().expect("f32");
+        let run = |lambda_bev: f64| {
+            let mut c = tiny(1);
+            c.loss.lambda_bev = lambda_bev;
+            let t = Trainer::in_memory(&c, &data).expect("a trainer");
+            assert_eq!(t.train[0].bev_target.is_empty(), lambda_bev == 0.0, "targets only with the term");
+            let cx = StepContext { tok: &t.tok, samples: &t.train, total: 2, cfg: &c, layers: &t.layers };
+            let ws = worker_step(&t.actor, &cx, &[0, 1]).expect("a step");
+            let queries = host(ws.grads.get::<2>(t.actor.bev.as_ref().expect("a BEV branch").queries.id));
+            let head = t.actor.bev_semantic.as_ref().map(|h| ws.grads.get::<2>(h.weight.id).is_some());
+            (queries, head)
+        };
+        let (off, no_head) = run(0.0);
+        let (on, head) = run(1.0);
+        assert_eq!((no_head, head), (None, Some(true)));
+        let moved = off.iter().zip(&on).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(moved > 0.0, "L_bev reaches the BEV queries");
     }
 
     /// `mask_grad = "merger"` changes where `L_mask`'s gradient goes and nothing else: every term has the same

@@ -29,7 +29,7 @@ use drivestack_tokenizer::vocab::Vocabulary;
 use serde::{Deserialize, Serialize};
 
 use super::bev::BevConfig;
-use super::config::{ActorConfig, BevMode};
+use super::config::{ActorConfig, BevMode, BevSemantic};
 use super::model::Actor;
 use super::prompt::{EgoEncoding, SpecialIds};
 use crate::error::{ModelError, Result};
@@ -71,6 +71,9 @@ struct ActorFile {
     front_size: (u32, u32),
     /// [`ActorConfig::bev_cameras`].
     bev_cameras: Vec<CameraName>,
+    /// [`ActorConfig::bev_semantic`] (absent in files written before the head existed, and when there is none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    bev_semantic: Option<BevSemantic>,
     /// [`Actor::special`].
     special: SpecialIds,
 }
@@ -272,6 +275,7 @@ impl Actor {
             ego: c.ego,
             front_size: c.front_size,
             bev_cameras: c.bev_cameras.clone(),
+            bev_semantic: c.bev_semantic,
             special: self.special,
         };
         let json = serde_json::to_string_pretty(&file).map_err(|e| config_err(&json_path, e.to_string()))?;
@@ -299,6 +303,7 @@ impl Actor {
             ego: file.ego,
             front_size: file.front_size,
             bev_cameras: file.bev_cameras,
+            bev_semantic: file.bev_semantic,
         };
         config.validate().map_err(|e| e.in_file(&json_path))?;
         let tensors_path = dir.join(ACTOR_TENSORS);

@@ -29,6 +29,24 @@ impl BevMode {
     }
 }
 
+/// The BEV semantic head: a linear map from each BEV cell's feature to `channels` semantic planes at
+/// `sub × sub` pixels per cell (an auxiliary training target of the BEV encoder; planning never reads it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BevSemantic {
+    /// Semantic planes predicted per pixel.
+    pub channels: usize,
+    /// Pixels per BEV cell along each side.
+    pub sub: usize,
+}
+
+impl BevSemantic {
+    /// Outputs per BEV cell (`channels · sub²`), in `[channel][sub-row][sub-column]` order.
+    pub fn outputs(&self) -> usize {
+        self.channels * self.sub * self.sub
+    }
+}
+
 /// The whole actor configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActorConfig {
@@ -46,6 +64,8 @@ pub struct ActorConfig {
     pub front_size: (u32, u32),
     /// Cameras the BEV encoder reads, in order (their images and calibrations are passed in this order).
     pub bev_cameras: Vec<CameraName>,
+    /// The BEV semantic head (`None`: none; it needs a BEV branch).
+    pub bev_semantic: Option<BevSemantic>,
 }
 
 impl ActorConfig {
@@ -99,6 +119,15 @@ impl ActorConfig {
         if self.bev_cameras.len() != self.bev.cameras {
             let message = format!("{} BEV cameras named, the encoder has {}", self.bev_cameras.len(), self.bev.cameras);
             return Err(ModelError::invalid_config("bev_cameras", message));
+        }
+        if let Some(h) = self.bev_semantic {
+            if !self.mode.has_bev_tokens() || h.channels == 0 || h.sub == 0 {
+                let message = format!(
+                    "bev_semantic: a BEV semantic head of {} channels at {} pixels per cell needs a BEV branch and both > 0",
+                    h.channels, h.sub
+                );
+                return Err(ModelError::invalid_config("bev_semantic", message));
+            }
         }
         if self.vlm.text.num_hidden_layers < self.deepstack_layers().len() {
             return Err(ModelError::invalid_config(

@@ -29,7 +29,7 @@ pub mod presets;
 pub mod projector;
 pub mod prompt;
 
-pub use config::{ActorConfig, BevMode};
+pub use config::{ActorConfig, BevMode, BevSemantic};
 pub use model::{
     action_cross_entropy, ActionDecoding, Actor, ActorOutput, ActorPrefix, ActorRequest, AttentionMap, BatchItem,
     ChwImage, Observation,

@@ -179,6 +179,8 @@ pub struct Actor {
     pub bev_deepstack: Vec<Merger>,
     /// The ego embedding (only in [`EgoEncoding::Embedding`]).
     pub ego_embed: Option<EgoEmbedding>,
+    /// The BEV semantic head ([`ActorConfig::bev_semantic`]): `C -> channels · sub²` per BEV cell.
+    pub bev_semantic: Option<Dense>,
     /// The configuration.
     #[module(skip)]
     pub config: ActorConfig,
@@ -272,7 +274,15 @@ impl Actor {
         };
         let ego_embed = (config.ego == EgoEncoding::Embedding)
             .then(|| EgoEmbedding { fc1: init.dense(EGO_FEATURES, d, true), fc2: init.dense(d, d, true) });
-        Ok(Actor { vlm, bev, bev_merger, bev_deepstack, ego_embed, config, special })
+        // Drawn last, so the other parts' weights do not depend on whether there is a head.
+        let bev_semantic = config.bev_semantic.map(|h| init.dense(c, h.outputs(), true));
+        Ok(Actor { vlm, bev, bev_merger, bev_deepstack, ego_embed, bev_semantic, config, special })
+    }
+
+    /// The BEV semantic head's logits `[N, H*W, channels · sub²]` for BEV maps `[N, H*W, C]`
+    /// ([`ActorOutput::bev`]); `None` without a head.
+    pub fn bev_semantic_logits(&self, bev: Tensor<3>) -> Option<Tensor<3>> {
+        self.bev_semantic.as_ref().map(|head| head.forward(bev))
     }
 
     /// Loads a Hugging Face Qwen3-VL checkpoint directory into the actor: the tower and decoder from the

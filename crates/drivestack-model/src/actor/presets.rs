@@ -64,8 +64,16 @@ fn from_scratch(
     vlm.text.bos_token_id = Some(special.im_start);
     vlm.text.eos_token_id = Some(special.im_end);
     let tokenizer = add_action_tokens(&tokenizer, &vocab)?;
-    let config =
-        ActorConfig { vlm, bev, vocab, mode: BevMode::DeepStack, ego: EgoEncoding::Text, front_size, bev_cameras };
+    let config = ActorConfig {
+        vlm,
+        bev,
+        vocab,
+        mode: BevMode::DeepStack,
+        ego: EgoEncoding::Text,
+        front_size,
+        bev_cameras,
+        bev_semantic: None,
+    };
     config.validate()?;
     Ok(ActorPreset { config, tokenizer: Some(tokenizer), special })
 }
@@ -180,6 +188,7 @@ pub fn preset(name: &str) -> Result<ActorPreset> {
                 ego: EgoEncoding::Text,
                 front_size: (832, 448),
                 bev_cameras: CameraName::ALL.to_vec(),
+                bev_semantic: None,
             };
             config.validate()?;
             Ok(ActorPreset { config, tokenizer: None, special: qwen_special_ids() })

@@ -257,3 +257,34 @@ fn broken_checkpoints_fail_with_errors_that_name_the_file_and_the_field() {
     let e = load_err(dir.path());
     assert!(e.contains("model.safetensors") && e.contains("model.language_model.norm.weight"), "{e}");
 }
+
+#[test]
+fn the_bev_semantic_head_round_trips_and_leaves_the_other_weights_as_they_were() {
+    use drivestack_model::actor::BevSemantic;
+    let plain = tiny(BevMode::DeepStack, EgoEncoding::Embedding);
+    let mut p = tiny(BevMode::DeepStack, EgoEncoding::Embedding);
+    p.config.bev_semantic = Some(BevSemantic { channels: 7, sub: 2 });
+    let with = Actor::new(p.config.clone(), p.special, 21, &cpu_device()).expect("actor");
+    let without = Actor::new(plain.config.clone(), plain.special, 21, &cpu_device()).expect("actor");
+    // The head is drawn last: everything else, and so the logits, is what the actor without it has.
+    assert_eq!(logit_bits(&p, &with), logit_bits(&plain, &without));
+    let dir = tempfile::tempdir().expect("tempdir");
+    with.save_dir(dir.path()).expect("save");
+    let stored = read_safetensors(&dir.path().join(ACTOR_TENSORS)).expect("read");
+    assert_eq!(stored["bev_semantic.weight"].shape, vec![p.config.bev.dim(), 7 * 2 * 2]);
+    let loaded = Actor::load_dir(dir.path(), &cpu_device()).expect("load");
+    assert_eq!(loaded.config.bev_semantic, Some(BevSemantic { channels: 7, sub: 2 }));
+    let host =
+        |a: &Actor| a.bev_semantic.as_ref().expect("a head").weight.val().into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(host(&loaded), host(&with));
+    // A file without the field (written before the head existed) loads as an actor without a head.
+    let old = tempfile::tempdir().expect("tempdir");
+    without.save_dir(old.path()).expect("save");
+    let text = std::fs::read_to_string(old.path().join(ACTOR_JSON)).expect("read");
+    assert!(!text.contains("bev_semantic"), "no head, no field");
+    assert!(Actor::load_dir(old.path(), &cpu_device()).expect("load").bev_semantic.is_none());
+    // A head on an actor without a BEV branch is refused.
+    let mut bad = tiny(BevMode::NoBev, EgoEncoding::Embedding);
+    bad.config.bev_semantic = Some(BevSemantic { channels: 7, sub: 2 });
+    assert!(bad.config.validate().unwrap_err().to_string().contains("bev_semantic"));
+}
