@@ -10,7 +10,7 @@
 //! now), never the future.
 
 use drivestack_model::actor::bev::BevConfig;
-use drivestack_model::burn::tensor::Tensor;
+use drivestack_model::burn::tensor::{Tensor, TensorData};
 use drivestack_raster::bev_raster::{BevRaster, BevRasterConfig, BEV_CHANNELS};
 use drivestack_scene::{Map, Scene};
 
@@ -61,29 +61,96 @@ pub fn bev_target(scene: &Scene, map: &Map, bev: &BevConfig, sub: usize) -> Resu
     cell_major(&raster, bev.bev_h, bev.bev_w, sub)
 }
 
-/// `L_bev`: the mean binary cross-entropy of `logits` `[N, H*W, P]` against `targets` (per item, `H*W·P` bytes in
-/// [`cell_major`] layout), `softplus(x) − x·y` in its stable form `max(x, 0) − x·y + ln(1 + e^{−|x|})`. Every
-/// pixel of every plane weighs the same.
-pub fn bev_bce(logits: Tensor<3>, targets: &[&[u8]]) -> Result<Tensor<1>> {
+/// `L_bev`: the binary cross-entropy of `logits` `[N, H*W, P]` against `targets` (per item, `H*W·P` bytes in
+/// [`cell_major`] layout, `P = channels · sub²`), `softplus(x) − x·y` in its stable form
+/// `max(x, 0) − x·y + ln(1 + e^{−|x|})`, class-balanced per channel: each channel's set and unset pixels of the
+/// batch weigh half each (a channel with no set pixel: its unset pixels all of it), and the channels equally.
+/// Vehicles, walkers and red lights cover 0–3 % of the grid: under the plain mean a head that never predicts them
+/// loses almost nothing (measured: IoU 0.000 for vehicles and pedestrians after 1,624 `small` steps).
+pub fn bev_bce(logits: Tensor<3>, targets: &[&[u8]], channels: usize) -> Result<Tensor<1>> {
     let [n, cells, p] = logits.dims();
-    if targets.len() != n || targets.iter().any(|t| t.len() != cells * p) {
+    if targets.len() != n || targets.iter().any(|t| t.len() != cells * p) || channels == 0 || p % channels != 0 {
         let lens: Vec<usize> = targets.iter().map(|t| t.len()).collect();
         return Err(TrainError::Input(format!(
-            "L_bev: {n} BEV maps of {cells}×{p} outputs against targets of lengths {lens:?}"
+            "L_bev: {n} BEV maps of {cells}×{p} outputs ({channels} channels) against targets of lengths {lens:?}"
         )));
     }
+    let per_channel = p / channels;
+    let channel = |j: usize| (j % p) / per_channel;
+    let mut set = vec![0usize; channels];
+    let mut unset = vec![0usize; channels];
+    for t in targets {
+        for (j, &v) in t.iter().enumerate() {
+            if v != 0 {
+                set[channel(j)] += 1;
+            } else {
+                unset[channel(j)] += 1;
+            }
+        }
+    }
+    let weight = |c: usize, on: bool| -> f32 {
+        let share = if set[c] == 0 || unset[c] == 0 { 1.0 } else { 0.5 };
+        let count = if on { set[c] } else { unset[c] };
+        (share / (count.max(1) * channels) as f64) as f32
+    };
+    let (mut y, mut w) = (Vec::with_capacity(n * cells * p), Vec::with_capacity(n * cells * p));
+    for t in targets {
+        for (j, &v) in t.iter().enumerate() {
+            y.push(f32::from(v.min(1)));
+            w.push(weight(channel(j), v != 0));
+        }
+    }
     let device = logits.device();
-    let y: Vec<f32> = targets.iter().flat_map(|t| t.iter().map(|&v| f32::from(v))).collect();
-    let y = Tensor::<3>::from_data(drivestack_model::burn::tensor::TensorData::new(y, [n, cells, p]), &device);
+    let host = |d: Vec<f32>| Tensor::<3>::from_data(TensorData::new(d, [n, cells, p]), &device);
+    let (y, w) = (host(y), host(w));
     let x = logits;
     let loss = x.clone().clamp_min(0.0) - x.clone() * y + x.abs().neg().exp().add_scalar(1.0).log();
-    Ok(loss.mean().reshape([1]))
+    Ok((loss * w).sum().reshape([1]))
+}
+
+/// Per-channel intersection and union of the head's predictions (logit > 0) with the targets, summed over
+/// scenes: how much of the map and the agents the BEV encoder recovers from the cameras.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct IouCounts {
+    /// Pixels predicted and set, per channel.
+    pub intersection: [u64; BEV_TARGET_CHANNELS],
+    /// Pixels predicted or set, per channel.
+    pub union: [u64; BEV_TARGET_CHANNELS],
+}
+
+impl IouCounts {
+    /// Adds one scene: `logits` and `target` in [`cell_major`] layout at `sub` pixels per cell.
+    pub fn add(&mut self, logits: &[f32], target: &[u8], sub: usize) -> Result<()> {
+        let per_cell = BEV_TARGET_CHANNELS * sub * sub;
+        if logits.len() != target.len() || sub == 0 || !logits.len().is_multiple_of(per_cell) {
+            return Err(TrainError::Input(format!(
+                "BEV IoU: {} logits against {} target pixels at {sub} pixels per cell",
+                logits.len(),
+                target.len()
+            )));
+        }
+        for (j, (&x, &y)) in logits.iter().zip(target).enumerate() {
+            let c = (j % per_cell) / (sub * sub);
+            let (p, t) = (x > 0.0, y != 0);
+            self.intersection[c] += u64::from(p && t);
+            self.union[c] += u64::from(p || t);
+        }
+        Ok(())
+    }
+
+    /// IoU per channel in [`BEV_CHANNELS`] order (`None` where neither prediction nor target has a pixel).
+    pub fn iou(&self) -> Vec<(&'static str, Option<f64>)> {
+        BEV_CHANNELS
+            .iter()
+            .enumerate()
+            .map(|(c, &name)| (name, (self.union[c] > 0).then(|| self.intersection[c] as f64 / self.union[c] as f64)))
+            .collect()
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use drivestack_model::burn::tensor::TensorData;
     use drivestack_model::cpu_device;
     use drivestack_raster::bev_raster::Plane;
 
@@ -148,18 +215,36 @@ mod tests {
     }
 
     #[test]
-    fn the_binary_cross_entropy_is_the_hand_computed_mean() {
+    fn iou_counts_each_channel_on_its_own() {
+        // One cell at 1 pixel per cell: 7 outputs, one per channel.
+        let mut n = IouCounts::default();
+        n.add(&[1.0, 1.0, -1.0, -1.0, 2.0, -3.0, 0.0], &[1, 0, 1, 0, 1, 0, 0], 1).unwrap();
+        n.add(&[1.0, -1.0, -1.0, -1.0, 2.0, -3.0, 0.0], &[1, 0, 0, 0, 0, 0, 0], 1).unwrap();
+        let iou: Vec<Option<f64>> = n.iou().into_iter().map(|(_, v)| v).collect();
+        assert_eq!(iou, vec![Some(1.0), Some(0.0), Some(0.0), None, Some(0.5), None, None]);
+        assert!(n.add(&[0.0; 7], &[0; 6], 1).is_err());
+    }
+
+    #[test]
+    fn the_binary_cross_entropy_is_balanced_per_channel() {
         let device = cpu_device();
-        let x = [2.0f32, -1.0, 0.0, 30.0];
-        let y = [1u8, 1, 0, 0];
-        let logits = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, 2, 2]), &device);
-        let got = bev_bce(logits, &[&y]).unwrap().into_scalar::<f32>();
-        let bce =
-            |x: f32, y: f32| -(y * (1.0 / (1.0 + (-x).exp())).ln() + (1.0 - y) * (1.0 - 1.0 / (1.0 + (-x).exp())).ln());
-        // ln(1 + e^2)-2, ln(1 + e), ln 2, and 30 (the stable form; the naive one gives ∞ at x = 30).
-        let want = (bce(2.0, 1.0) + bce(-1.0, 1.0) + bce(0.0, 0.0) + 30.0) / 4.0;
+        let bce = |x: f64, y: f64| {
+            let p = 1.0 / (1.0 + (-x).exp());
+            -(y * p.ln() + (1.0 - y) * (1.0 - p).ln())
+        };
+        // Two channels, two pixels each, one cell: channel 0 has one set and one unset pixel, channel 1 none set.
+        let x = [2.0f32, -1.0, 0.5, 30.0];
+        let y = [1u8, 0, 0, 0];
+        let logits = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, 1, 4]), &device);
+        let got = bev_bce(logits, &[&y], 2).unwrap().into_scalar::<f32>() as f64;
+        // Channel 0: half on its set pixel, half on its unset one; channel 1: the mean of its two unset pixels
+        // (30 through the stable form: the naive one gives ∞); the channels equally.
+        let c0 = 0.5 * bce(2.0, 1.0) + 0.5 * bce(-1.0, 0.0);
+        let c1 = 0.5 * (bce(0.5, 0.0) + 30.0);
+        let want = 0.5 * (c0 + c1);
         assert!((got - want).abs() < 1e-5, "{got} against {want}");
-        let bad = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, 2, 2]), &device);
-        assert!(bev_bce(bad, &[&y[..3]]).is_err());
+        let bad = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, 1, 4]), &device);
+        assert!(bev_bce(bad.clone(), &[&y[..3]], 2).is_err());
+        assert!(bev_bce(bad, &[&y], 3).is_err(), "4 outputs do not split into 3 channels");
     }
 }

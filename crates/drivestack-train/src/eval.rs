@@ -151,6 +151,8 @@ pub struct EvalReport {
     pub choices: Vec<ChoiceRecord>,
     /// Per scene the evaluated plan (`plans.csv`), in the split's order.
     pub plans: Vec<PlanRecord>,
+    /// With a BEV semantic head (an actor trained with `L_bev`): its per-channel IoU over the split.
+    pub bev_iou: Option<crate::bev_target::IouCounts>,
 }
 
 /// One scene's evaluated plan: what the planner wrote, to look at beside its scores.
@@ -220,7 +222,16 @@ impl EvalReport {
                 rows.insert(2 + j, (p.planner.as_str(), s));
             }
         }
-        summary_table(&rows)
+        let mut out = summary_table(&rows);
+        if let Some(n) = &self.bev_iou {
+            let cells: Vec<String> = n
+                .iou()
+                .into_iter()
+                .map(|(name, v)| format!("{name} {}", v.map_or("-".into(), |x| format!("{x:.3}"))))
+                .collect();
+            out.push_str(&format!("\nBEV semantic head, IoU over the split (logit > 0): {}\n", cells.join(", ")));
+        }
+        out
     }
 
     /// Writes `eval.csv` (the planner's per-scene sub-scores, navsim's layout), `eval.txt` (the table),
@@ -332,10 +343,19 @@ pub fn evaluate_checkpoint(
     let mut records = Vec::with_capacity(set.scenes.len());
     let end = codebook.vocabulary().end_id;
     let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
+    let mut bev_iou = actor.config.bev_semantic.map(|_| crate::bev_target::IouCounts::default());
     for (i, scene) in set.scenes.iter().enumerate() {
         let map = map_of(set, scene)?;
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
+        if let (Some(counts), Some(head)) = (bev_iou.as_mut(), actor.config.bev_semantic) {
+            let logits = actor.encode_bev(&obs)?.and_then(|b| actor.bev_semantic_logits(b));
+            if let Some(l) = logits {
+                let l = l.into_data().try_to_vec::<f32>().map_err(|e| TrainError::Input(format!("{e:?}")))?;
+                let target = crate::bev_target::bev_target(scene, map, &actor.config.bev, head.sub)?;
+                counts.add(&l, &target, head.sub)?;
+            }
+        }
         let seed = scene_seed(candidates.map_or(0, |c| c.seed), i);
         if let Some(p) = &critic {
             let missing = || Arc::new(TrainError::Input(format!("scene {}: no candidate decodes", scene.token)));
@@ -432,7 +452,7 @@ pub fn evaluate_checkpoint(
         }
     });
     let summaries = scores.iter().map(|s| s.summary()).collect();
-    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices, plans: records })
+    Ok(EvalReport { checkpoint: ck, scores, summaries, candidates, choices, plans: records, bev_iou })
 }
 
 /// The benchmark's baselines in [`Baseline::ALL`] order, `ego-knn` (k = `knn`) fitted on `train`. Without a

@@ -469,7 +469,7 @@ fn chunk_loss(actor: &Actor, cx: &StepContext<'_>, members: &[usize]) -> Result<
             .and_then(|b| actor.bev_semantic_logits(b))
             .ok_or_else(|| TrainError::Input("loss.lambda_bev > 0 but the actor has no BEV semantic head".into()))?;
         let targets: Vec<&[u8]> = members.iter().map(|&i| samples[i].bev_target.as_slice()).collect();
-        let lb = crate::bev_target::bev_bce(logits, &targets)?;
+        let lb = crate::bev_target::bev_bce(logits, &targets, crate::bev_target::BEV_TARGET_CHANNELS)?;
         terms.l_bev = value(&lb);
         loss = loss + lb.mul_scalar(l.lambda_bev as f32);
     }

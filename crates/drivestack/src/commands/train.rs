@@ -744,6 +744,11 @@ pub fn eval(args: &EvalArgs) -> Result<ExitCode> {
                 c.consensus.iter().map(|(p, s)| (p.planner.clone(), keys(s))).collect();
             v["consensus"] = consensus.into();
         }
+        if let Some(n) = &report.bev_iou {
+            let iou: serde_json::Map<String, serde_json::Value> =
+                n.iou().into_iter().map(|(name, x)| (name.to_string(), x.into())).collect();
+            v["bev_iou"] = iou.into();
+        }
         println!("{v}");
     } else {
         print!("{}", report.table());
