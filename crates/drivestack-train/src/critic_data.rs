@@ -236,7 +236,7 @@ pub fn build_critic_data(
             &separate
         }
     };
-    let samples = build_samples(src, &actor.config, codebook, false, cfg.stride, (0.2, 2.0))?;
+    let samples = build_samples(src, &actor.config, codebook, false, false, cfg.stride, (0.2, 2.0))?;
     let by_token: BTreeMap<&str, &drivestack_scene::Scene> = src.scenes.iter().map(|s| (s.token.as_str(), s)).collect();
     let v2 = Some(V2Options::default());
     let end = codebook.vocabulary().end_id;

@@ -367,7 +367,7 @@ impl<'c> Trainer<'c> {
         if policy.config.vocab.end_id != codebook.vocabulary().end_id {
             return Err(TrainError::file(&actor_dir, "the actor's action vocabulary differs from its run's codebook"));
         }
-        let samples = build_samples(&data.train, &policy.config, &codebook, false, cfg.data.stride, (0.2, 2.0))?;
+        let samples = build_samples(&data.train, &policy.config, &codebook, false, false, cfg.data.stride, (0.2, 2.0))?;
         let by_token: BTreeMap<&str, &drivestack_scene::Scene> =
             data.train.scenes.iter().map(|s| (s.token.as_str(), s)).collect();
         use rayon::prelude::*;
@@ -657,7 +657,7 @@ mod tests {
             apply_trainable(Actor::load_dir(&dir, &cpu_device().autodiff()).expect("loads"), RftTrainable::Decoder);
         let codebook = ActionTokenizer::load(s1.join(CODEBOOK_DIR)).expect("codebook");
         let src = SceneSource { scenes: &scenes, maps: &maps, world_seed: Some(5), images: None };
-        let samples = build_samples(&src, &policy.config, &codebook, false, 1, (0.2, 2.0)).expect("samples");
+        let samples = build_samples(&src, &policy.config, &codebook, false, false, 1, (0.2, 2.0)).expect("samples");
         let obs = &samples[0].obs;
         let sampler = policy.valid();
         let prefix = sampler.prefill(&tok, obs).expect("prefill");

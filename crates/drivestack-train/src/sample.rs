@@ -43,12 +43,14 @@ pub struct SceneSource<'a> {
 }
 
 /// Builds the samples of every `stride`-th scene with a full expert future, rendering in parallel. `tau`,
-/// `gamma` give the mask weights of paired samples.
+/// `gamma` give the mask weights of paired samples; `bev_targets` rasterizes the `L_bev` targets (training
+/// samples of a run with the term; validation, stage 2 and the critic's data never read them).
 pub fn build_samples(
     src: &SceneSource<'_>,
     config: &ActorConfig,
     tokenizer: &ActionTokenizer,
     paired: bool,
+    bev_targets: bool,
     stride: usize,
     (tau, gamma): (f32, f32),
 ) -> Result<Vec<Sample>> {
@@ -68,7 +70,7 @@ pub fn build_samples(
                 Some(t) => mask_weights(&teacher_token_means(t, block)?, tau, gamma),
                 None => Vec::new(),
             };
-            let bev_target = match config.bev_semantic {
+            let bev_target = match config.bev_semantic.filter(|_| bev_targets) {
                 Some(h) => crate::bev_target::bev_target(scene, map, &config.bev, h.sub)?,
                 None => Vec::new(),
             };

@@ -577,11 +577,12 @@ impl<'c> Trainer<'c> {
         ));
         let paired = cfg.loss.raster_images;
         let tg = (cfg.loss.tau as f32, cfg.loss.gamma as f32);
-        let train = build_samples(&data.train, &config, tokenizer, paired, cfg.data.stride, tg)?;
+        let train =
+            build_samples(&data.train, &config, tokenizer, paired, cfg.loss.lambda_bev > 0.0, cfg.data.stride, tg)?;
         let val = match &data.val {
             Some(v) => {
                 let stride = (v.scenes.len() / cfg.data.val_max.max(1)).max(1);
-                let mut s = build_samples(v, &config, tokenizer, false, stride, tg)?;
+                let mut s = build_samples(v, &config, tokenizer, false, false, stride, tg)?;
                 s.truncate(cfg.data.val_max);
                 s
             }
