@@ -151,7 +151,8 @@ pub struct EvalReport {
     pub choices: Vec<ChoiceRecord>,
     /// Per scene the evaluated plan (`plans.csv`), in the split's order.
     pub plans: Vec<PlanRecord>,
-    /// With a BEV semantic head (an actor trained with `L_bev`): its per-channel IoU over the split.
+    /// With a BEV semantic head (an actor trained with `L_bev`; not for a critic run): its per-channel IoU over
+    /// the split.
     pub bev_iou: Option<crate::bev_target::IouCounts>,
 }
 
@@ -343,19 +344,13 @@ pub fn evaluate_checkpoint(
     let mut records = Vec::with_capacity(set.scenes.len());
     let end = codebook.vocabulary().end_id;
     let mut sampled: Vec<Vec<Vec<u32>>> = Vec::new();
-    let mut bev_iou = actor.config.bev_semantic.map(|_| crate::bev_target::IouCounts::default());
+    // Read off the actor's own prefill; a critic run prefills inside its planner, so it reports none.
+    let mut bev_iou =
+        actor.config.bev_semantic.filter(|_| critic.is_none()).map(|_| crate::bev_target::IouCounts::default());
     for (i, scene) in set.scenes.iter().enumerate() {
         let map = map_of(set, scene)?;
         let root = images.map(ImageRoot);
         let obs = observe(scene, map, &spec, weather_of(world_seed, &scene.log_name), root, &mut renderer)?;
-        if let (Some(counts), Some(head)) = (bev_iou.as_mut(), actor.config.bev_semantic) {
-            let logits = actor.encode_bev(&obs)?.and_then(|b| actor.bev_semantic_logits(b));
-            if let Some(l) = logits {
-                let l = l.into_data().try_to_vec::<f32>().map_err(|e| TrainError::Input(format!("{e:?}")))?;
-                let target = crate::bev_target::bev_target(scene, map, &actor.config.bev, head.sub)?;
-                counts.add(&l, &target, head.sub)?;
-            }
-        }
         let seed = scene_seed(candidates.map_or(0, |c| c.seed), i);
         if let Some(p) = &critic {
             let missing = || Arc::new(TrainError::Input(format!("scene {}: no candidate decodes", scene.token)));
@@ -386,6 +381,14 @@ pub fn evaluate_checkpoint(
             continue;
         }
         let prefix = actor.prefill(tok, &obs)?;
+        // The head reads the BEV map the prefill encoded (no second encoder pass).
+        if let (Some(counts), Some(head)) = (bev_iou.as_mut(), actor.config.bev_semantic) {
+            if let Some(l) = prefix.bev.clone().and_then(|b| actor.bev_semantic_logits(b)) {
+                let l = l.into_data().try_to_vec::<f32>().map_err(|e| TrainError::Input(format!("{e:?}")))?;
+                let target = crate::bev_target::bev_target(scene, map, &actor.config.bev, head.sub)?;
+                counts.add(&l, &target, head.sub)?;
+            }
+        }
         let ids = actor.decode_actions(&prefix, ActionDecoding::Greedy)?.tokens.into_iter().next().unwrap_or_default();
         if let Some(c) = candidates {
             let mut list = Vec::with_capacity(c.k);

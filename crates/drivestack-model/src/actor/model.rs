@@ -612,6 +612,8 @@ pub struct ActorPrefix {
     /// positions, which the critic reads (paper §3.5) — taken from this pass, not from a second one. `None` when
     /// the prompt has neither camera nor BEV tokens.
     pub env: Option<Tensor<3>>,
+    /// The BEV maps `[N, H*W, C]` this pass encoded (as [`ActorOutput::bev`]); `None` without BEV.
+    pub bev: Option<Tensor<3>>,
 }
 
 /// How action tokens are chosen.
@@ -672,7 +674,7 @@ impl Actor {
         let env = crate::critic::environment_tokens(hidden.clone(), &p.layout.env_positions()).ok();
         let logits = self.vlm.text.head(hidden.narrow(1, l - 1, 1));
         let [b, _, v] = logits.dims();
-        ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone(), env }
+        ActorPrefix { cache, logits: logits.reshape([b, v]), layout: p.layout.clone(), env, bev: p.bev.clone() }
     }
 
     /// Decodes one 2S-token action tail per row of `prefix` (the prefix is not consumed: its cache is forked,
