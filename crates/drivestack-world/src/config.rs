@@ -18,6 +18,7 @@
 //! [split]
 //! val = 0.1
 //! test = 0.2
+//! stratify = 0.05          # stratified test split: each perception situation up to this share
 //!
 //! [events]                  # situations staged near the ego, each a rate per simulated minute
 //! blocked_lane_per_min = 4.0
@@ -221,6 +222,13 @@ pub struct SplitConfig {
     /// test split does not hang on one or two logs, as it did with 6). With three logs or more, at least one
     /// log is test.
     pub test: f64,
+    /// Stratified test split: the test logs are picked one at a time (from the seeded shuffle) so that each
+    /// perception situation ([`drivestack_scene::Situation::PERCEPTION`]) covers at least this share of the
+    /// test split's simulated scenes (before the filter) where the logs allow it (default 0.05; 0: the seeded shuffle alone). The
+    /// situations are staged where the ego's road allows it, so they gather in a few logs of each world (each
+    /// of them in 8–24 of the 50 logs of seed 1), and a test split of ten logs drawn at random had some of
+    /// them in one log or none.
+    pub stratify: f64,
 }
 
 impl Default for WorldConfig {
@@ -253,7 +261,7 @@ impl Default for TrafficConfig {
 
 impl Default for SplitConfig {
     fn default() -> Self {
-        Self { val: 0.1, test: 0.2 }
+        Self { val: 0.1, test: 0.2, stratify: 0.05 }
     }
 }
 
@@ -332,7 +340,7 @@ impl WorldConfig {
             return Err(invalid("traffic.speed_spread", t.speed_spread, "must lie in [0, 0.6]"));
         }
         let s = &self.split;
-        for (key, v) in [("split.val", s.val), ("split.test", s.test)] {
+        for (key, v) in [("split.val", s.val), ("split.test", s.test), ("split.stratify", s.stratify)] {
             if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
                 return Err(invalid(key, v, "must lie in [0, 0.5]"));
             }

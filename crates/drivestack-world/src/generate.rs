@@ -203,8 +203,10 @@ pub fn generate_world(
     Ok(World { maps: generated.into_iter().map(|g| g.layers).collect(), logs: out, splits, filter: None })
 }
 
-/// Assigns logs to train / val / test: a seeded shuffle, then the test and val shares (at least one log each
-/// when there are three logs or more), the rest train. Names keep log order within each split.
+/// Assigns logs to train / val / test: a seeded shuffle; the test logs picked from it by
+/// [`stratified_test`] (with `split.stratify` > 0; else its first ones), the val logs next in shuffle order,
+/// the rest train. At least one log each for test and val when there are three logs or more. Names keep log
+/// order within each split.
 pub fn split_logs(cfg: &WorldConfig, seed: u64, logs: &[GeneratedLog]) -> Splits {
     let n = logs.len();
     let mut order: Vec<usize> = (0..n).collect();
@@ -226,6 +228,11 @@ pub fn split_logs(cfg: &WorldConfig, seed: u64, logs: &[GeneratedLog]) -> Splits
             n_test -= 1;
         }
     }
+    if cfg.split.stratify > 0.0 {
+        let test = stratified_test(logs, &order, n_test, cfg.split.stratify);
+        order.retain(|i| !test.contains(i));
+        order.splice(0..0, test);
+    }
     let mut which = vec![0u8; n];
     for (k, &i) in order.iter().enumerate() {
         which[i] = if k < n_test {
@@ -245,6 +252,53 @@ pub fn split_logs(cfg: &WorldConfig, seed: u64, logs: &[GeneratedLog]) -> Splits
         }
     }
     s
+}
+
+/// `k` test logs, in pick order: each pick is the log (the first of `order` among equals) that most raises
+/// `Σ_s min(share_s, target)` over the perception situations `s`, `share_s` the fraction of the picked logs'
+/// scenes labelled `s`. Past the target a situation counts no more, so the picks go to the situations still
+/// short of it; when every share is met or no log raises the sum, the pick is the log that lowers it least.
+/// NAVSIM's navtest is a curated selection too (scenes filtered for difficulty and label quality); this picks
+/// whole logs, so the splits still share no log.
+fn stratified_test(logs: &[GeneratedLog], order: &[usize], k: usize, target: f64) -> Vec<usize> {
+    let situations = drivestack_scene::Situation::PERCEPTION;
+    let counts: Vec<(f64, Vec<f64>)> = logs
+        .iter()
+        .map(|l| {
+            let c = situations
+                .iter()
+                .map(|s| l.scenes.iter().filter(|sc| sc.situations.contains(s)).count() as f64)
+                .collect();
+            (l.scenes.len() as f64, c)
+        })
+        .collect();
+    let objective = |n: f64, c: &[f64]| -> f64 {
+        if n <= 0.0 {
+            return 0.0;
+        }
+        c.iter().map(|x| (x / n).min(target)).sum()
+    };
+    let mut picked = Vec::with_capacity(k);
+    let mut n = 0.0;
+    let mut c = vec![0.0; situations.len()];
+    for _ in 0..k.min(order.len()) {
+        let mut best: Option<(f64, usize)> = None;
+        for &i in order.iter().filter(|i| !picked.contains(*i)) {
+            let (ni, ci) = &counts[i];
+            let sum: Vec<f64> = c.iter().zip(ci).map(|(a, b)| a + b).collect();
+            let j = objective(n + ni, &sum);
+            if best.is_none_or(|(bj, _)| j > bj + 1e-12) {
+                best = Some((j, i));
+            }
+        }
+        let Some((_, i)) = best else { break };
+        n += counts[i].0;
+        for (a, b) in c.iter_mut().zip(&counts[i].1) {
+            *a += b;
+        }
+        picked.push(i);
+    }
+    picked
 }
 
 /// A route for the ego from roadblock `start`: through `intersections` roadblock connectors chosen at random,

@@ -80,7 +80,9 @@ pub use dataset::{
 pub use ego::{EgoDriver, EgoState, RuleBasedExpert, WorldView};
 pub use events::EventCounts;
 pub use filter::{apply_filter, FilterReport, SplitFilterCounts};
-pub use generate::{generate_log, generate_world, log_name, map_name, GeneratedLog, Splits, World, WorldError};
+pub use generate::{
+    generate_log, generate_world, log_name, map_name, split_logs, GeneratedLog, Splits, World, WorldError,
+};
 pub use motion::{Body, EGO_ID};
 pub use pdm_expert::{PdmClosedExpert, PdmExpertStats};
 pub use sim::Violations;

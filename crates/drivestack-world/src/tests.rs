@@ -454,3 +454,60 @@ fn staged_events_happen_and_their_situations_are_tagged() {
     let log = generate_log(&off, 9, 0).expect("generates");
     assert_eq!(log.events, EventCounts::default());
 }
+
+/// Ten logs of ten scenes; log 3 has four cut-in scenes and log 6 four yellow-light scenes, the rest none.
+fn rare_logs() -> Vec<GeneratedLog> {
+    (0..10)
+        .map(|i| {
+            let scenes = (0..10)
+                .map(|k| Scene {
+                    token: format!("{i}-{k}"),
+                    log_name: format!("log{i}"),
+                    map_name: "map".into(),
+                    num_history_frames: 4,
+                    num_future_frames: 10,
+                    frames: Vec::new(),
+                    cameras: Vec::new(),
+                    situations: match (i, k < 4) {
+                        (3, true) => vec![Situation::CutIn],
+                        (6, true) => vec![Situation::YellowLight],
+                        _ => vec![Situation::Following],
+                    },
+                })
+                .collect();
+            GeneratedLog {
+                log_name: format!("log{i}"),
+                map_name: "map".into(),
+                map_index: 0,
+                frames: 10,
+                scenes,
+                violations: Violations::default(),
+                events: EventCounts::default(),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn the_stratified_test_split_takes_the_logs_that_hold_the_rare_situations() {
+    let logs = rare_logs();
+    let mut cfg = WorldConfig::default();
+    cfg.split.stratify = 0.1;
+    // Two test logs: the first pick is one of the two rare logs (each brings one situation to its 0.1 cap),
+    // the second the other (it brings the second situation; an empty log would only dilute the first).
+    for seed in [1, 2, 3] {
+        let s = split_logs(&cfg, seed, &logs);
+        assert_eq!(s.test, ["log3", "log6"], "seed {seed}");
+        assert_eq!(s.val.len(), 1);
+        assert_eq!(s.train.len(), 7);
+        assert!(!s.train.contains(&s.val[0]));
+    }
+    // Without it, the seeded shuffle alone: for this seed its first two logs are not the rare ones.
+    cfg.split.stratify = 0.0;
+    let plain = split_logs(&cfg, 1, &logs);
+    assert_eq!(plain.test.len(), 2);
+    assert_ne!(plain.test, ["log3", "log6"]);
+    // A negative share is refused by name.
+    cfg.split.stratify = -0.1;
+    assert!(cfg.validate().expect_err("refused").to_string().contains("split.stratify"));
+}
