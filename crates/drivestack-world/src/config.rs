@@ -222,12 +222,13 @@ pub struct SplitConfig {
     /// test split does not hang on one or two logs, as it did with 6). With three logs or more, at least one
     /// log is test.
     pub test: f64,
-    /// Stratified test split: the test logs are picked one at a time (from the seeded shuffle) so that each
-    /// perception situation ([`drivestack_scene::Situation::PERCEPTION`]) covers at least this share of the
-    /// test split's simulated scenes (before the filter) where the logs allow it (default 0.05; 0: the seeded shuffle alone). The
-    /// situations are staged where the ego's road allows it, so they gather in a few logs of each world (each
-    /// of them in 8–24 of the 50 logs of seed 1), and a test split of ten logs drawn at random had some of
-    /// them in one log or none.
+    /// Stratified test split: the test logs are picked one at a time (from the seeded shuffle), each the log
+    /// that most raises the sum over the perception situations ([`drivestack_scene::Situation::PERCEPTION`]) of
+    /// their shares of the picked logs' simulated scenes (before the filter), each share counted up to this
+    /// target (default 0.05; 0: the seeded shuffle alone). A greedy pick: it aims at the target, it does not
+    /// promise it. The situations are staged where the ego's road allows it, so they gather in a few logs of
+    /// each world (each of them in 8–24 of the 50 logs of seed 1), and a test split of ten logs drawn at random
+    /// had some of them in one log or none.
     pub stratify: f64,
 }
 

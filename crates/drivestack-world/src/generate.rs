@@ -254,7 +254,8 @@ pub fn split_logs(cfg: &WorldConfig, seed: u64, logs: &[GeneratedLog]) -> Splits
     s
 }
 
-/// `k` test logs, in pick order: each pick is the log (the first of `order` among equals) that most raises
+/// `k` test logs, in pick order: each pick is the log (the first of `order` among equals, logs without scenes
+/// last) that most raises
 /// `Σ_s min(share_s, target)` over the perception situations `s`, `share_s` the fraction of the picked logs'
 /// scenes labelled `s`. Past the target a situation counts no more, so the picks go to the situations still
 /// short of it; when every share is met or no log raises the sum, the pick is the log that lowers it least.
@@ -281,6 +282,13 @@ fn stratified_test(logs: &[GeneratedLog], order: &[usize], k: usize, target: f64
     let mut picked = Vec::with_capacity(k);
     let mut n = 0.0;
     let mut c = vec![0.0; situations.len()];
+    // Logs without scenes come last: they would never dilute the shares, so they would win every tie.
+    let order: Vec<usize> = order
+        .iter()
+        .copied()
+        .filter(|i| counts[*i].0 > 0.0)
+        .chain(order.iter().copied().filter(|i| counts[*i].0 <= 0.0))
+        .collect();
     for _ in 0..k.min(order.len()) {
         let mut best: Option<(f64, usize)> = None;
         for &i in order.iter().filter(|i| !picked.contains(*i)) {

@@ -455,7 +455,8 @@ fn staged_events_happen_and_their_situations_are_tagged() {
     assert_eq!(log.events, EventCounts::default());
 }
 
-/// Ten logs of ten scenes; log 3 has four cut-in scenes and log 6 four yellow-light scenes, the rest none.
+/// Ten logs of ten scenes: log 3 has four cut-in scenes, log 5 eight, log 6 four yellow-light scenes, the
+/// others none of the perception situations.
 fn rare_logs() -> Vec<GeneratedLog> {
     (0..10)
         .map(|i| {
@@ -468,9 +469,10 @@ fn rare_logs() -> Vec<GeneratedLog> {
                     num_future_frames: 10,
                     frames: Vec::new(),
                     cameras: Vec::new(),
-                    situations: match (i, k < 4) {
-                        (3, true) => vec![Situation::CutIn],
-                        (6, true) => vec![Situation::YellowLight],
+                    situations: match i {
+                        3 if k < 4 => vec![Situation::CutIn],
+                        5 if k < 8 => vec![Situation::CutIn],
+                        6 if k < 4 => vec![Situation::YellowLight],
                         _ => vec![Situation::Following],
                     },
                 })
@@ -493,20 +495,21 @@ fn the_stratified_test_split_takes_the_logs_that_hold_the_rare_situations() {
     let logs = rare_logs();
     let mut cfg = WorldConfig::default();
     cfg.split.stratify = 0.1;
-    // Two test logs: the first pick is one of the two rare logs (each brings one situation to its 0.1 cap),
-    // the second the other (it brings the second situation; an empty log would only dilute the first).
-    for seed in [1, 2, 3] {
+    // Two test logs. Each share counts up to 0.1, so one cut-in log (3 or 5) brings cut-ins to the cap and the
+    // yellow log 6 is the only pick that raises the sum further. Without the cap log 5 (a cut-in share of 0.8)
+    // would go first and log 3 tie with log 6 for the second pick.
+    for seed in [1, 2, 3, 4, 5] {
         let s = split_logs(&cfg, seed, &logs);
-        assert_eq!(s.test, ["log3", "log6"], "seed {seed}");
-        assert_eq!(s.val.len(), 1);
-        assert_eq!(s.train.len(), 7);
-        assert!(!s.train.contains(&s.val[0]));
+        assert_eq!(s.test.len(), 2, "seed {seed}");
+        assert!(s.test.contains(&"log6".to_string()), "seed {seed}: {:?}", s.test);
+        assert!(s.test.contains(&"log3".to_string()) ^ s.test.contains(&"log5".to_string()), "{:?}", s.test);
+        assert_eq!((s.val.len(), s.train.len()), (1, 7));
     }
-    // Without it, the seeded shuffle alone: for this seed its first two logs are not the rare ones.
+    // Without it, the seeded shuffle alone: for this seed its first two logs are not a cut-in and the yellow log.
     cfg.split.stratify = 0.0;
     let plain = split_logs(&cfg, 1, &logs);
     assert_eq!(plain.test.len(), 2);
-    assert_ne!(plain.test, ["log3", "log6"]);
+    assert!(!plain.test.contains(&"log6".to_string()) || !plain.test.iter().any(|l| l == "log3" || l == "log5"));
     // A negative share is refused by name.
     cfg.split.stratify = -0.1;
     assert!(cfg.validate().expect_err("refused").to_string().contains("split.stratify"));

@@ -36,8 +36,8 @@ pub const PIPELINE_VERSION: u32 = 1;
 
 /// Shares of the time left that the stages get when they start, in order, and what the evaluations and the
 /// report keep. Stage 3's share bounds its candidate planning (its heads train 10 epochs in seconds). Measured on
-/// the default (16 logs, `small`, two cores): world 20 s, the four evaluations and the report 66 s (106 test
-/// scenes since the test split is 20 % of the logs; with 0.06 here the demo overran its 15 minutes by 25 s).
+/// the default (16 logs, `small`, two cores): world 20 s, the four evaluations and the report 66 s on 106 test
+/// scenes (with 0.06 here the demo overran its 15 minutes by 25 s); the stratified test split has 66.
 pub const SHARES: [(&str, f64); 4] = [("stage1", 0.62), ("stage2", 0.20), ("stage3", 0.06), ("evaluation", 0.10)];
 /// Seconds a training command spends outside its optimisation budget (loading, rendering its samples, the final
 /// checkpoint, for stage 3 the heads' 10 epochs), taken off its budget: measured on the default as 34 s for
