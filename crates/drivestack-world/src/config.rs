@@ -33,6 +33,7 @@
 //! val = true
 //! test = true
 //! cv_pdms_max = 0.8
+//! metric = "pdms"           # or "epdms": judge constant velocity by EPDMS (with traffic-light compliance)
 //! drop_expert_label_errors = true
 //! stationary_share = 0.1
 //! ```
@@ -113,6 +114,19 @@ pub struct EventConfig {
     pub min_gap_s: f64,
 }
 
+/// The score by which the filter judges the constant-velocity plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FilterMetric {
+    /// PDMS v1 (EPDMS for scenes too short for v1): NAVSIM's navtest rule. It has no traffic-light term, so a
+    /// constant-velocity plan through a light that turns red scores as if the light stayed green.
+    #[default]
+    Pdms,
+    /// EPDMS (v2) for every scene: its traffic-light compliance reads each future frame's red lights, so
+    /// yellow-light scenes that constant velocity would drive through on red are kept.
+    Epdms,
+}
+
 /// The navtest-style scene filter that `generate` applies (NAVSIM builds navtrain / navtest this way; see
 /// `filter`). Scenes are dropped from the chosen splits; the manifest records the settings and the counts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,6 +141,9 @@ pub struct FilterConfig {
     /// Drop scenes where the constant-velocity plan scores a PDMS (EPDMS for 4 s scenes) of at least this
     /// (default 0.8, NAVSIM's threshold for near-trivial scenes).
     pub cv_pdms_max: f64,
+    /// The score compared with `cv_pdms_max` (default `pdms`, NAVSIM's rule; `epdms` also drops no scene
+    /// for a red light constant velocity would run, so yellow-light decisions survive).
+    pub metric: FilterMetric,
     /// Drop scenes whose logged expert plan breaks a multiplier (NC, DAC, DDC or TLC below 1, before the
     /// human filter): a label error (default true).
     pub drop_expert_label_errors: bool,
@@ -155,6 +172,7 @@ impl Default for FilterConfig {
             val: true,
             test: true,
             cv_pdms_max: 0.8,
+            metric: FilterMetric::Pdms,
             drop_expert_label_errors: true,
             stationary_share: 0.1,
         }

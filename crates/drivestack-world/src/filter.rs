@@ -8,7 +8,8 @@
 //! scores PDMS ≈ 0.21, an ego-status MLP ≈ 0.66 and the human 0.948 (the paper's Table 2).
 //!
 //! Here, per split that [`FilterConfig`] selects (val and test by default, train by setting):
-//! 1. a scene whose constant-velocity plan scores PDMS (v1; EPDMS for 4 s scenes) ≥ `cv_pdms_max` is dropped,
+//! 1. a scene whose constant-velocity plan scores PDMS (v1; EPDMS for 4 s scenes, or for every scene with
+//!    `metric = "epdms"`) ≥ `cv_pdms_max` is dropped,
 //!    and so is a stationary scene in which the expert stays within 2 m for the whole horizon (the
 //!    constant-velocity plan at standstill is then the label itself, whatever PDM-Closed does);
 //! 2. a scene whose logged expert plan breaks a multiplier (NC, DAC, DDC or TLC below 1, before the human
@@ -79,7 +80,7 @@ fn judge(scene: &Scene, map: &Map, cfg: &FilterConfig) -> Verdict {
     let Ok(cache) = MetricCache::from_scene(scene, map) else { return Verdict::Unscorable };
     let Ok(prepared) = PreparedCache::new(&cache) else { return Verdict::Unscorable };
     let cv = constant_velocity_plan(scene.current_frame().ego.velocity.norm());
-    let cv_score = if cache.has_v1_horizon() {
+    let cv_score = if cache.has_v1_horizon() && cfg.metric == crate::config::FilterMetric::Pdms {
         prepared.score_v1(&cv).map(|r| r.pdms)
     } else {
         prepared.score_v2(&cv, V2Options::default()).map(|r| r.epdms)

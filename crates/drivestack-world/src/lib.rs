@@ -72,7 +72,9 @@ pub mod simmap;
 pub mod stats;
 mod traffic;
 
-pub use config::{ConfigError, EventConfig, ExpertKind, FilterConfig, SplitConfig, TrafficConfig, WorldConfig};
+pub use config::{
+    ConfigError, EventConfig, ExpertKind, FilterConfig, FilterMetric, SplitConfig, TrafficConfig, WorldConfig,
+};
 pub use dataset::{
     write_world, write_world_with, ImageCounts, ImageOptions, ImageSet, PhotoFormat, WriteError, WriteMode,
     RESOLVED_CONFIG,

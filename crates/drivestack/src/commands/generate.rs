@@ -133,8 +133,18 @@ pub fn run(args: &GenerateArgs) -> Result<ExitCode> {
     if !args.json {
         for (split, c) in &filter.splits {
             eprintln!(
-                "filter {split}: kept {} of {} scenes (dropped: {} constant velocity ≥ {}, {} expert label errors, {} stationary, {} unscorable)",
-                c.kept, c.before, c.dropped_constant_velocity, cfg.filter.cv_pdms_max, c.dropped_label_error, c.dropped_stationary, c.dropped_unscorable
+                "filter {split}: kept {} of {} scenes (dropped: {} constant velocity {} ≥ {}, {} expert label errors, {} stationary, {} unscorable)",
+                c.kept,
+                c.before,
+                c.dropped_constant_velocity,
+                match cfg.filter.metric {
+                    drivestack_world::FilterMetric::Pdms => "PDMS",
+                    drivestack_world::FilterMetric::Epdms => "EPDMS",
+                },
+                cfg.filter.cv_pdms_max,
+                c.dropped_label_error,
+                c.dropped_stationary,
+                c.dropped_unscorable
             );
         }
     }
