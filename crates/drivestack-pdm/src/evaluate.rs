@@ -86,10 +86,44 @@ pub struct SceneScore {
     pub trajectory: Vec<[f64; 3]>,
     /// EPDMS and its sub-scores; `None` when the scene could not be scored (see `error`).
     pub v2: Option<V2Result>,
-    /// PDMS (v1), when the scene has 5 s of agent futures (10 future frames).
-    pub pdms_v1: Option<f64>,
+    /// PDMS (v1) and its sub-scores, when the scene has 5 s of agent futures (10 future frames).
+    pub v1: Option<V1Scores>,
     /// Why the scene was not scored.
     pub error: Option<String>,
+}
+
+impl SceneScore {
+    /// PDMS (v1), when the scene has 5 s of agent futures.
+    pub fn pdms_v1(&self) -> Option<f64> {
+        self.v1.map(|v| v.pdms)
+    }
+}
+
+/// One scene's PDMS (v1) and its sub-scores (navsim v1.1's `PDMResults`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct V1Scores {
+    pub nc: f64,
+    pub dac: f64,
+    pub ep: f64,
+    pub ttc: f64,
+    /// Comfort of the 41 simulated states.
+    pub c: f64,
+    /// Driving direction compliance (weight 0 in v1).
+    pub ddc: f64,
+    pub pdms: f64,
+}
+
+impl V1Scores {
+    /// navsim v1.1's per-token CSV columns after `token, valid`.
+    pub const NAMES: [&'static str; 7] = [
+        "no_at_fault_collisions",
+        "drivable_area_compliance",
+        "ego_progress",
+        "time_to_collision_within_bound",
+        "comfort",
+        "driving_direction_compliance",
+        "score",
+    ];
 }
 
 /// Every scene's result for one planner.
@@ -272,7 +306,7 @@ fn score_row(
         token: token.to_string(),
         trajectory,
         v2: None,
-        pdms_v1: None,
+        v1: None,
         error: Some(e),
     };
     let (plan, st) = match &states[i] {
@@ -288,11 +322,11 @@ fn score_row(
         Some((states[j].as_ref().ok()?.1.as_slice(), gap))
     });
     let v1 = match cache.has_v1_horizon().then(|| prepared.score_v1_states(st.clone())).transpose() {
-        Ok(v1) => v1.map(|r| r.pdms),
+        Ok(v1) => v1.map(|r| V1Scores { nc: r.nc, dac: r.dac, ep: r.ep, ttc: r.ttc, c: r.c, ddc: r.ddc, pdms: r.pdms }),
         Err(e) => return failed(e.to_string(), plan.clone()),
     };
     let v2 = prepared.score_v2_states_with_prev(st.clone(), prev, opts);
-    SceneScore { token: token.to_string(), trajectory: plan.clone(), v2: Some(v2), pdms_v1: v1, error: None }
+    SceneScore { token: token.to_string(), trajectory: plan.clone(), v2: Some(v2), v1, error: None }
 }
 
 /// The mean of every column over the scored scenes (navsim's summary row).
@@ -332,7 +366,7 @@ impl PlannerScores {
         }
         let mean = |sum: f64, k: usize| if k == 0 { f64::NAN } else { sum / k as f64 };
         let means = StageScores::from_columns(std::array::from_fn(|i| mean(sums[i], if i == 8 { n_ec } else { n })));
-        let v1: Vec<f64> = self.rows.iter().filter_map(|r| r.pdms_v1).collect();
+        let v1: Vec<f64> = self.rows.iter().filter_map(SceneScore::pdms_v1).collect();
         let pdms_v1 = (!v1.is_empty()).then(|| v1.iter().sum::<f64>() / v1.len() as f64);
         Summary { scenes: self.rows.len(), scored: n, means, scored_ec: n_ec, pdms_v1, scored_v1: v1.len() }
     }
@@ -352,6 +386,23 @@ impl PlannerScores {
                     csv += &format!("{},True,{},{ec},{}\n", r.token, cells.join(","), v.epdms);
                 }
                 None => csv += &format!("{},False{}\n", r.token, ",".repeat(StageScores::NAMES.len())),
+            }
+        }
+        csv
+    }
+
+    /// navsim v1.1's per-token CSV of a PDMS run (`token, valid`, then [`V1Scores::NAMES`]); a scene without a
+    /// PDMS (unscored, or without 5 s of agent futures) is `False` with empty cells.
+    pub fn to_csv_v1(&self) -> String {
+        let mut csv = ["token", "valid"].iter().chain(V1Scores::NAMES.iter()).copied().collect::<Vec<_>>().join(",");
+        csv.push('\n');
+        for r in &self.rows {
+            match &r.v1 {
+                Some(v) => {
+                    let cells = [v.nc, v.dac, v.ep, v.ttc, v.c, v.ddc, v.pdms].map(|x| x.to_string()).join(",");
+                    csv += &format!("{},True,{cells}\n", r.token);
+                }
+                None => csv += &format!("{},False{}\n", r.token, ",".repeat(V1Scores::NAMES.len())),
             }
         }
         csv

@@ -239,23 +239,51 @@ fn walkers_on_crosswalks(view: &WorldView<'_>, c: MapId, from: f64) -> Option<f6
         .min_by(f64::total_cmp)
 }
 
+/// Acceleration the ego's left-turn gap check assumes from its current speed (m/s²): PDM-Closed's IDM starts
+/// at about 1.4 m/s² from a stop.
+const LEFT_TURN_ACCEL: f64 = 1.5;
+/// Seconds between the ego's rear leaving a crossing's conflict zone and an oncoming vehicle reaching it.
+const LEFT_TURN_MARGIN_S: f64 = 0.5;
+
+/// Seconds to cover `dist` from speed `v`, accelerating at `a` up to `v_cap` and cruising after (a faster start
+/// is taken at `v_cap`).
+fn time_to_cover(dist: f64, v: f64, a: f64, v_cap: f64) -> f64 {
+    let v = v.min(v_cap).max(0.0);
+    let ramp = (v_cap * v_cap - v * v) / (2.0 * a);
+    if dist <= ramp {
+        (-v + (v * v + 2.0 * a * dist).sqrt()) / a
+    } else {
+        (v_cap - v) / a + (dist - ramp) / v_cap
+    }
+}
+
 /// Whether the ego, about to turn left across connector `c` (its front `d` before the entry, at speed `v`),
-/// must wait for oncoming traffic: a vehicle on a lane whose connectors cross `c` going straight or right
-/// reaches its entry before the ego could have cleared the crossing (plus 1 s), or stands in such a
-/// connector. Permissive lefts yield, as the rule of the road says.
-fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64) -> bool {
+/// must wait for oncoming traffic: the gap acceptance of a driver turning left. For each connector `x` that
+/// crosses `c` going straight or right, the ego needs the time to bring its rear past the conflict zone with
+/// `x` (from its speed at [`LEFT_TURN_ACCEL`], at most the connector's speed) plus [`LEFT_TURN_MARGIN_S`]; a
+/// vehicle on a lane into `x` that reaches the start of that zone sooner blocks the turn, and so does a vehicle
+/// moving on `x` that has not yet left the zone. Permissive lefts yield, as the rule of the road says. (Before,
+/// the ego waited for the time to clear the whole connector from a crawl, about 8 s, from every oncoming lane,
+/// where drivers accept gaps of 4.5–5.5 s; the scorer's progress reference, PDM-Closed, waits for none.)
+fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64, speed_factor: f64) -> bool {
     let map = view.map;
     let piece = map.p(c);
     if piece.turn != Some(TurnType::Left) {
         return false;
     }
-    // Time to clear the crossing: from a near standstill accelerating at 1.5 m/s², else at the current speed;
-    // plus a one-second margin.
-    let dist = d.max(0.0) + piece.length + PACIFICA.length();
-    let clear_s = if v < 3.0 { (2.0 * dist / 1.5).sqrt() } else { dist / v } + 1.0;
+    let v_cap = (piece.v_max.min(15.0) * speed_factor).max(1.0);
+    let clear_s = |x: MapId| {
+        let dist = d.max(0.0) + map.conflict_zone_end(x, c) + PACIFICA.length();
+        time_to_cover(dist, v, LEFT_TURN_ACCEL, v_cap) + LEFT_TURN_MARGIN_S
+    };
+    // The roadblock the ego turns from: connectors leaving it carry traffic beside or behind the ego, not
+    // oncoming traffic.
+    let approach = |x: MapId| map.p(x).prev.first().map(|l| map.p(*l).block);
+    let own = approach(c);
     let crossing: Vec<MapId> = map
         .ego_conflicts(c)
         .filter(|x| matches!(map.p(*x).turn, Some(TurnType::Straight) | Some(TurnType::Right)))
+        .filter(|x| own.is_none() || approach(*x) != own)
         .collect();
     if crossing.is_empty() {
         return false;
@@ -263,19 +291,22 @@ fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64) -> bool 
     view.bodies.iter().any(|b| {
         let Some(lane) = b.lane else { return false };
         let bp = map.p(lane);
-        if bp.is_connector {
-            return crossing.contains(&lane) && b.velocity.norm() > 0.3;
-        }
-        if !bp.next.iter().any(|n| crossing.contains(n)) {
-            return false;
-        }
-        if map.light(bp.next[0], view.t) == Some(LightState::Red) {
-            return false;
-        }
-        let q = project(bp, b.center);
-        let to_entry = bp.length - q.station - b.length / 2.0;
         let vb = b.velocity.norm();
-        to_entry > -0.5 && vb > 1.0 && to_entry / vb < clear_s
+        if bp.is_connector {
+            if !crossing.contains(&lane) || vb <= 0.3 {
+                return false;
+            }
+            let q = project(bp, b.center);
+            return q.station - b.length / 2.0 <= map.conflict_zone_end(c, lane) + CONFLICT_CLEAR;
+        }
+        let to_entry = bp.length - project(bp, b.center).station - b.length / 2.0;
+        if to_entry <= -0.5 || vb <= 1.0 {
+            return false;
+        }
+        bp.next.iter().filter(|x| crossing.contains(x)).any(|&x| {
+            map.light(x, view.t) != Some(LightState::Red)
+                && (to_entry + map.conflict_zone_start(c, x)) / vb < clear_s(x)
+        })
     })
 }
 
@@ -487,7 +518,8 @@ impl RuleBasedExpert {
                     }
                     _ => false,
                 } || view.conflict_claimed(*id)
-                    || (d - STOP_MARGIN >= v * v / (2.0 * COMFORT_DECEL) && oncoming_blocks_left(view, *id, d, v));
+                    || (d - STOP_MARGIN >= v * v / (2.0 * COMFORT_DECEL)
+                        && oncoming_blocks_left(view, *id, d, v, self.speed_factor));
                 if must_stop {
                     stop = Some(d - STOP_MARGIN);
                     stop_connector = Some(*id);
@@ -915,5 +947,78 @@ mod tests {
             }
         }
         assert!(tried > 10, "{tried} conflicts tried");
+    }
+
+    /// The left-turn gap: an oncoming vehicle blocks the ego's permissive left while it would reach its
+    /// crossing's conflict zone before the ego has cleared it, not when it comes later; a vehicle on the ego's
+    /// own approach (beside or behind it, going straight) never does.
+    #[test]
+    fn oncoming_traffic_blocks_a_left_turn_within_the_gap_alone() {
+        let map = map(3);
+        let vehicle = |lane: MapId, station: f64, speed: f64| {
+            let pose = map.p(lane).baseline.interpolate(station);
+            Body {
+                id: 5,
+                kind: AgentKind::Vehicle,
+                center: pose.position(),
+                heading: pose.heading,
+                length: 4.5,
+                width: 1.9,
+                velocity: Point2::new(speed * pose.heading.cos(), speed * pose.heading.sin()),
+                height: 1.6,
+                pedestrian: false,
+                sidewalk: false,
+                lane: Some(lane),
+            }
+        };
+        let claimed = BTreeMap::new();
+        let blocks = |c: MapId, bodies: &[Body]| {
+            let view = WorldView {
+                t: 0.0,
+                map: &map,
+                ego: EgoState { pose: Pose2::IDENTITY, speed: 0.0, acceleration: 0.0 },
+                bodies,
+                route: &[],
+                claimed: &claimed,
+            };
+            oncoming_blocks_left(&view, c, 2.0, 0.0, 1.0)
+        };
+        let (mut oncoming, mut own) = (0, 0);
+        for c in map.pieces().iter().filter(|p| p.is_connector && p.turn == Some(TurnType::Left)) {
+            let own_block = map.p(c.prev[0]).block;
+            for x in map.ego_conflicts(c.id) {
+                let xp = map.p(x);
+                let Some(&lane) = xp.prev.first() else { continue };
+                let lp = map.p(lane);
+                // One crossing movement from this lane (a lane that also turns right into the ego's target lane
+                // needs the longer gap of that merge).
+                let from_lane = lp.next.iter().filter(|n| map.ego_conflicts(c.id).any(|y| y == **n)).count();
+                if !matches!(xp.turn, Some(TurnType::Straight)) || lp.length < 80.0 || from_lane != 1 {
+                    continue;
+                }
+                if map.light(x, 0.0) == Some(LightState::Red) {
+                    continue;
+                }
+                let speed = 10.0;
+                let dist = 2.0 + map.conflict_zone_end(x, c.id) + PACIFICA.length();
+                let clear = time_to_cover(dist, 0.0, LEFT_TURN_ACCEL, c.v_max.clamp(1.0, 15.0)) + LEFT_TURN_MARGIN_S;
+                let zone = map.conflict_zone_start(c.id, x);
+                // The vehicle's front reaches the zone after `secs` at 10 m/s.
+                let at = |secs: f64| lp.length - (speed * secs - zone) - 2.25;
+                if at(clear + 1.0) < 0.0 || at(clear - 1.0) > lp.length {
+                    continue;
+                }
+                let (soon, late) = (vehicle(lane, at(clear - 1.0), speed), vehicle(lane, at(clear + 1.0), speed));
+                if lp.block == own_block {
+                    assert!(!blocks(c.id, &[soon]), "own approach: {} beside {}", x, c.id);
+                    own += 1;
+                } else {
+                    assert!(blocks(c.id, &[soon]), "{} arrives 1 s before {} is clear", x, c.id);
+                    assert!(!blocks(c.id, &[late]), "{} arrives 1 s after {} is clear", x, c.id);
+                    oncoming += 1;
+                }
+            }
+        }
+        assert!(oncoming > 3 && own > 0, "{oncoming} oncoming, {own} own-approach crossings tried");
     }
 }

@@ -104,6 +104,8 @@ pub struct SimMap {
     near_ego: BTreeMap<MapId, Vec<MapId>>,
     /// (ego connector, conflicting connector) → where the conflict zone ends on the conflicting one.
     zone_ends: BTreeMap<(MapId, MapId), f64>,
+    /// (ego connector, conflicting connector) → where the conflict zone begins on the conflicting one.
+    zone_starts: BTreeMap<(MapId, MapId), f64>,
     signals: Box<dyn SignalTiming>,
     signalized: Vec<MapId>,
     pub crosswalks: Vec<Crosswalk>,
@@ -172,10 +174,12 @@ impl SimMap {
         let entries = map.layers.lanes.iter().filter(|l| l.incoming_connectors.is_empty()).map(|l| l.id).collect();
         let piece = |id: &MapId| index.get(id).map(|&i| &pieces[i]);
         let mut zone_ends = BTreeMap::new();
+        let mut zone_starts = BTreeMap::new();
         for (c, others) in conflicts.iter().chain(near_ego.iter()) {
             for x in others {
                 if let (Some(a), Some(b)) = (piece(c), piece(x)) {
                     zone_ends.insert((*c, *x), zone_end(a, b));
+                    zone_starts.insert((*c, *x), zone_start(a, b));
                 }
             }
         }
@@ -186,6 +190,7 @@ impl SimMap {
             conflicts,
             near_ego,
             zone_ends,
+            zone_starts,
             signals: input.signals,
             signalized,
             crosswalks,
@@ -223,6 +228,14 @@ impl SimMap {
         match self.zone_ends.get(&(ego, other)) {
             Some(end) => *end,
             None => zone_end(self.p(ego), self.p(other)),
+        }
+    }
+    /// Where the conflict zone of ego connector `ego` with connector `other` begins on `other`: the first station
+    /// whose baseline comes within [`EGO_CONFLICT_DISTANCE`] of `ego`'s (0 when none comes that near).
+    pub(crate) fn conflict_zone_start(&self, ego: MapId, other: MapId) -> f64 {
+        match self.zone_starts.get(&(ego, other)) {
+            Some(start) => *start,
+            None => zone_start(self.p(ego), self.p(other)),
         }
     }
     /// The light of a connector at time `t` (None: no light).
@@ -395,6 +408,18 @@ fn zone_end(ego: &Piece, other: &Piece) -> f64 {
             ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
         })
         .unwrap_or(other.length)
+}
+
+/// See [`SimMap::conflict_zone_start`] (sampled every half metre along `other`).
+fn zone_start(ego: &Piece, other: &Piece) -> f64 {
+    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
+    (0..=samples)
+        .map(|i| other.length * i as f64 / samples as f64)
+        .find(|st| {
+            let p = other.baseline.interpolate(*st).position();
+            ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
+        })
+        .unwrap_or(0.0)
 }
 
 /// A point projected onto a piece: station along it (extrapolated before its start and after its end along the

@@ -122,8 +122,11 @@ fn evaluation_rows_summary_and_csv_agree() {
             assert_eq!(v2.epdms, direct.epdms, "{planner:?} scene {i}");
             assert_eq!(v2.ec, direct.ec, "{planner:?} scene {i}");
             assert_eq!(v2.ec.is_some(), has_prev, "scene {i}: EC only with a previous frame");
-            let v1 = prepared.score_v1(&plans[i]).expect("10 future frames give the v1 horizon").pdms;
-            assert_eq!(row.pdms_v1, Some(v1), "{planner:?} scene {i}");
+            let v1 = prepared.score_v1(&plans[i]).expect("10 future frames give the v1 horizon");
+            assert_eq!(row.pdms_v1(), Some(v1.pdms), "{planner:?} scene {i}");
+            let cells = [v1.nc, v1.dac, v1.ep, v1.ttc, v1.c, v1.ddc, v1.pdms].map(|x| x.to_string()).join(",");
+            let line = format!("{},True,{cells}", row.token);
+            assert!(rows.to_csv_v1().lines().any(|l| l == line), "{planner:?} scene {i}: v1 CSV row {line}");
         }
     }
     // Consecutive scenes of one log: every scene but the first has its previous frame in the set.

@@ -328,7 +328,8 @@ pub struct ScoreArgs {
     /// Neighbours of `--planner ego-knn` (training scenes averaged).
     #[arg(long, default_value_t = drivestack_pdm::baselines::EgoKnn::DEFAULT_K)]
     pub knn: usize,
-    /// Per-token CSV (navsim's column names); default: a file in the temporary directory (its path is printed).
+    /// Per-token CSV (navsim's column names: EPDMS and its sub-scores, or PDMS v1's with `--metric v1`); default: a
+    /// file in the temporary directory (its path is printed).
     #[arg(long)]
     pub csv: Option<PathBuf>,
 }

@@ -131,7 +131,9 @@ fn score_dataset(args: &ScoreArgs, dir: &Path) -> Result<ExitCode> {
         Some(p) => p.clone(),
         None => std::env::temp_dir().join(format!("drivestack-score-{}-{split}.csv", baseline.cli_name())),
     };
-    drivestack_scene::dataset::write_atomically(&csv_path, scores.to_csv().as_bytes())
+    // navsim writes one CSV per metric version: v1's columns are PDMS and its sub-scores.
+    let csv = if args.metric == Metric::V1 { scores.to_csv_v1() } else { scores.to_csv() };
+    drivestack_scene::dataset::write_atomically(&csv_path, csv.as_bytes())
         .with_context(|| format!("writing {}", csv_path.display()))?;
     if args.json {
         let values = summary.means.columns();
