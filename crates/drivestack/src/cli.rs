@@ -70,7 +70,7 @@ pub struct DemoArgs {
     /// directory holding a demo is resumed (finished stages are skipped, a cut stage continues).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Number of logs of the demo world (16 logs: 33 test scenes on seed 1).
+    /// Number of logs of the demo world (16 logs: 75 test scenes on seed 1).
     #[arg(long, default_value_t = 16)]
     pub logs: usize,
     /// Seed of the demo world (and of the training stages).
