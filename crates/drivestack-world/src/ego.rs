@@ -730,6 +730,18 @@ mod tests {
         }
     }
 
+    /// The world as the ego sees it at rest at time 0 among `bodies`, with `claimed` connectors.
+    fn view_at_rest<'a>(map: &'a SimMap, bodies: &'a [Body], claimed: &'a BTreeMap<MapId, Vec<u32>>) -> WorldView<'a> {
+        WorldView {
+            t: 0.0,
+            map,
+            ego: EgoState { pose: Pose2::IDENTITY, speed: 0.0, acceleration: 0.0 },
+            bodies,
+            route: &[],
+            claimed,
+        }
+    }
+
     fn cone(at: Point2) -> Body {
         Body { kind: AgentKind::TrafficCone, length: 0.4, width: 0.4, pedestrian: false, ..walker(at) }
     }
@@ -920,17 +932,7 @@ mod tests {
                     lane: Some(x),
                 };
                 let claimed: BTreeMap<MapId, Vec<u32>> = [(x, vec![7])].into_iter().collect();
-                let claimed_with = |bodies: &[Body]| {
-                    WorldView {
-                        t: 0.0,
-                        map: &map,
-                        ego: EgoState { pose: Pose2::IDENTITY, speed: 0.0, acceleration: 0.0 },
-                        bodies,
-                        route: &[],
-                        claimed: &claimed,
-                    }
-                    .conflict_claimed(c.id)
-                };
+                let claimed_with = |bodies: &[Body]| view_at_rest(&map, bodies, &claimed).conflict_claimed(c.id);
                 assert!(claimed_with(&[holder(length / 2.0)]), "entering holder");
                 assert!(claimed_with(&[holder(end + CONFLICT_CLEAR - 0.3 + length / 2.0)]), "holder in the zone");
                 assert!(!claimed_with(&[holder(past)]), "holder past the zone");
@@ -972,17 +974,8 @@ mod tests {
             }
         };
         let claimed = BTreeMap::new();
-        let blocks = |c: MapId, bodies: &[Body]| {
-            let view = WorldView {
-                t: 0.0,
-                map: &map,
-                ego: EgoState { pose: Pose2::IDENTITY, speed: 0.0, acceleration: 0.0 },
-                bodies,
-                route: &[],
-                claimed: &claimed,
-            };
-            oncoming_blocks_left(&view, c, 2.0, 0.0, 1.0)
-        };
+        let blocks =
+            |c: MapId, bodies: &[Body]| oncoming_blocks_left(&view_at_rest(&map, bodies, &claimed), c, 2.0, 0.0, 1.0);
         let (mut oncoming, mut own) = (0, 0);
         for c in map.pieces().iter().filter(|p| p.is_connector && p.turn == Some(TurnType::Left)) {
             let own_block = map.p(c.prev[0]).block;
