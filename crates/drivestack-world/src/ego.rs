@@ -263,8 +263,9 @@ fn time_to_cover(dist: f64, v: f64, a: f64, v_cap: f64) -> f64 {
 /// `x` (from its speed at [`LEFT_TURN_ACCEL`], at most the connector's speed) plus [`LEFT_TURN_MARGIN_S`]; a
 /// vehicle on a lane into `x` that reaches the start of that zone sooner blocks the turn, and so does a vehicle
 /// moving on `x` that has not yet left the zone. Permissive lefts yield, as the rule of the road says. (Before,
-/// the ego waited for the time to clear the whole connector from a crawl, about 8 s, from every oncoming lane,
-/// where drivers accept gaps of 4.5–5.5 s; the scorer's progress reference, PDM-Closed, waits for none.)
+/// the ego waited for the time to clear the whole connector from a crawl, about 8 s, against every oncoming lane
+/// and counted the straight connector beside it as oncoming; the scorer's progress reference, PDM-Closed, waits
+/// for none.)
 fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64, speed_factor: f64) -> bool {
     let map = view.map;
     let piece = map.p(c);

@@ -394,32 +394,29 @@ fn connector_conflicts(map: &Map, distance: f64, skip_same_block: bool) -> BTree
     out
 }
 
+/// Stations every half metre along `other` (both ends included), in order.
+fn zone_stations(other: &Piece) -> impl DoubleEndedIterator<Item = f64> + '_ {
+    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
+    (0..=samples).map(move |i| other.length * i as f64 / samples as f64)
+}
+
+/// Whether `other`'s baseline at station `st` comes within [`EGO_CONFLICT_DISTANCE`] of `ego`'s.
+fn near_ego_baseline(ego: &Piece, other: &Piece, st: f64) -> bool {
+    let p = other.baseline.interpolate(st).position();
+    ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
+}
+
 /// See [`SimMap::conflict_zone_end`] (sampled every half metre along `other`, its end included).
 fn zone_end(ego: &Piece, other: &Piece) -> f64 {
     if ego.next.iter().any(|n| other.next.contains(n)) {
         return other.length;
     }
-    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
-    (0..=samples)
-        .rev()
-        .map(|i| other.length * i as f64 / samples as f64)
-        .find(|st| {
-            let p = other.baseline.interpolate(*st).position();
-            ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
-        })
-        .unwrap_or(other.length)
+    zone_stations(other).rev().find(|st| near_ego_baseline(ego, other, *st)).unwrap_or(other.length)
 }
 
 /// See [`SimMap::conflict_zone_start`] (sampled every half metre along `other`).
 fn zone_start(ego: &Piece, other: &Piece) -> f64 {
-    let samples = (other.length / 0.5).ceil().max(1.0) as usize;
-    (0..=samples)
-        .map(|i| other.length * i as f64 / samples as f64)
-        .find(|st| {
-            let p = other.baseline.interpolate(*st).position();
-            ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
-        })
-        .unwrap_or(0.0)
+    zone_stations(other).find(|st| near_ego_baseline(ego, other, *st)).unwrap_or(0.0)
 }
 
 /// A point projected onto a piece: station along it (extrapolated before its start and after its end along the

@@ -103,6 +103,7 @@ fn evaluation_rows_summary_and_csv_agree() {
     let map = set.maps.values().next().expect("one map");
     let caches: Vec<MetricCache> = set.scenes.iter().map(|s| MetricCache::from_scene(s, map).expect("cache")).collect();
     for (planner, rows) in [(BaselinePlanner::Expert, expert), (BaselinePlanner::ConstantVelocity, cv)] {
+        let csv_v1 = rows.to_csv_v1();
         let plans: Vec<Vec<[f64; 3]>> =
             set.scenes.iter().map(|s| plan_scene(&planner, s, map).expect("plan")).collect();
         if planner == BaselinePlanner::Expert {
@@ -126,7 +127,7 @@ fn evaluation_rows_summary_and_csv_agree() {
             assert_eq!(row.pdms_v1(), Some(v1.pdms), "{planner:?} scene {i}");
             let cells = [v1.nc, v1.dac, v1.ep, v1.ttc, v1.c, v1.ddc, v1.pdms].map(|x| x.to_string()).join(",");
             let line = format!("{},True,{cells}", row.token);
-            assert!(rows.to_csv_v1().lines().any(|l| l == line), "{planner:?} scene {i}: v1 CSV row {line}");
+            assert!(csv_v1.lines().any(|l| l == line), "{planner:?} scene {i}: v1 CSV row {line}");
         }
     }
     // Consecutive scenes of one log: every scene but the first has its previous frame in the set.
