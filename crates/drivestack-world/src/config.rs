@@ -27,13 +27,14 @@
 //! cut_in_per_min = 4.0
 //! pedestrian_step_out_per_min = 4.0
 //! min_gap_s = 2.5
+//! yellow_light_share = 0.15 # logs whose ego start is timed to meet a yellow at its first signal
 //!
 //! [filter]                  # the navtest-style scene filter (see `filter`)
 //! train = false
 //! val = true
 //! test = true
 //! cv_pdms_max = 0.8
-//! metric = "pdms"           # or "epdms": judge constant velocity by EPDMS (with traffic-light compliance)
+//! metric = "epdms"          # or "pdms": judge constant velocity by PDMS v1 (no traffic-light term)
 //! drop_expert_label_errors = true
 //! stationary_share = 0.1
 //! ```
@@ -112,6 +113,10 @@ pub struct EventConfig {
     /// Seconds after a staged event starts before the next may start (default 2.5: places to stage are
     /// scarce, a wider gap lost most of them).
     pub min_gap_s: f64,
+    /// Share of the logs whose ego starts where, driving freely, it reaches its first signal 1.5–4 s after
+    /// that light turns yellow: a stop-or-go decision (default 0.15; the ego meets a yellow on its own in about
+    /// 2 % of the scenes).
+    pub yellow_light_share: f64,
 }
 
 /// The score by which the filter judges the constant-velocity plan.
@@ -119,11 +124,13 @@ pub struct EventConfig {
 #[serde(rename_all = "snake_case")]
 pub enum FilterMetric {
     /// PDMS v1 (EPDMS for scenes too short for v1): NAVSIM's navtest rule. It has no traffic-light term, so a
-    /// constant-velocity plan through a light that turns red scores as if the light stayed green.
-    #[default]
+    /// constant-velocity plan through a light that turns red scores as if the light stayed green, and the
+    /// filter drops nearly every yellow-light decision.
     Pdms,
-    /// EPDMS (v2) for every scene: its traffic-light compliance reads each future frame's red lights, so
-    /// yellow-light scenes that constant velocity would drive through on red are kept.
+    /// EPDMS (v2) for every scene, the default: the benchmark is judged by EPDMS, whose traffic-light
+    /// compliance reads each future frame's red lights, so yellow-light scenes that constant velocity would
+    /// drive through on red are kept (a plan that runs a red light has not scored well).
+    #[default]
     Epdms,
 }
 
@@ -141,8 +148,8 @@ pub struct FilterConfig {
     /// Drop scenes where the constant-velocity plan scores a PDMS (EPDMS for 4 s scenes) of at least this
     /// (default 0.8, NAVSIM's threshold for near-trivial scenes).
     pub cv_pdms_max: f64,
-    /// The score compared with `cv_pdms_max` (default `pdms`, NAVSIM's rule; `epdms` also drops no scene
-    /// for a red light constant velocity would run, so yellow-light decisions survive).
+    /// The score compared with `cv_pdms_max` (default `epdms`, which keeps the scenes where constant velocity
+    /// would run a red light, so yellow-light decisions survive; `pdms`: NAVSIM's navtest rule).
     pub metric: FilterMetric,
     /// Drop scenes whose logged expert plan breaks a multiplier (NC, DAC, DDC or TLC below 1, before the
     /// human filter): a label error (default true).
@@ -161,6 +168,7 @@ impl Default for EventConfig {
             cut_in_per_min: 4.0,
             pedestrian_step_out_per_min: 4.0,
             min_gap_s: 2.5,
+            yellow_light_share: 0.15,
         }
     }
 }
@@ -172,7 +180,7 @@ impl Default for FilterConfig {
             val: true,
             test: true,
             cv_pdms_max: 0.8,
-            metric: FilterMetric::Pdms,
+            metric: FilterMetric::Epdms,
             drop_expert_label_errors: true,
             stationary_share: 0.1,
         }
@@ -375,6 +383,9 @@ impl WorldConfig {
             if !(v.is_finite() && (0.0..=30.0).contains(&v)) {
                 return Err(invalid(key, v, "must lie in [0, 30] events per minute"));
             }
+        }
+        if !(e.yellow_light_share.is_finite() && (0.0..=1.0).contains(&e.yellow_light_share)) {
+            return Err(invalid("events.yellow_light_share", e.yellow_light_share, "must lie in [0, 1]"));
         }
         if !(e.min_gap_s.is_finite() && (0.0..=600.0).contains(&e.min_gap_s)) {
             return Err(invalid("events.min_gap_s", e.min_gap_s, "must lie in [0, 600] seconds"));

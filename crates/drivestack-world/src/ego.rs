@@ -8,7 +8,7 @@
 use crate::motion::{
     lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
 };
-use crate::simmap::{path_pose, project, SimMap};
+use crate::simmap::{path_pose, project, Piece, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -269,26 +269,15 @@ fn time_to_cover(dist: f64, v: f64, a: f64, v_cap: f64) -> f64 {
 fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64, speed_factor: f64) -> bool {
     let map = view.map;
     let piece = map.p(c);
-    if piece.turn != Some(TurnType::Left) {
+    let crossing = crossing_movements(map, c);
+    if crossing.is_empty() {
         return false;
     }
     let v_cap = (piece.v_max.min(15.0) * speed_factor).max(1.0);
     let clear_s = |x: MapId| {
-        let dist = d.max(0.0) + map.conflict_zone_end(x, c) + PACIFICA.length();
+        let dist = (d + map.conflict_zone_end(x, c)).max(0.0) + PACIFICA.length();
         time_to_cover(dist, v, LEFT_TURN_ACCEL, v_cap) + LEFT_TURN_MARGIN_S
     };
-    // The roadblock the ego turns from: connectors leaving it carry traffic beside or behind the ego, not
-    // oncoming traffic.
-    let approach = |x: MapId| map.p(x).prev.first().map(|l| map.p(*l).block);
-    let own = approach(c);
-    let crossing: Vec<MapId> = map
-        .ego_conflicts(c)
-        .filter(|x| matches!(map.p(*x).turn, Some(TurnType::Straight) | Some(TurnType::Right)))
-        .filter(|x| own.is_none() || approach(*x) != own)
-        .collect();
-    if crossing.is_empty() {
-        return false;
-    }
     view.bodies.iter().any(|b| {
         let Some(lane) = b.lane else { return false };
         let bp = map.p(lane);
@@ -309,6 +298,64 @@ fn oncoming_blocks_left(view: &WorldView<'_>, c: MapId, d: f64, v: f64, speed_fa
                 && (to_entry + map.conflict_zone_start(c, x)) / vb < clear_s(x)
         })
     })
+}
+
+/// The oncoming movements a left connector `c` crosses: its straight and right conflicts, less the connectors
+/// leaving the roadblock the ego turns from (they carry traffic beside or behind the ego). Empty for a
+/// connector that is not a left turn.
+fn crossing_movements(map: &SimMap, c: MapId) -> Vec<MapId> {
+    if map.p(c).turn != Some(TurnType::Left) {
+        return Vec::new();
+    }
+    let approach = |x: MapId| map.p(x).prev.first().map(|l| map.p(*l).block);
+    let own = approach(c);
+    map.ego_conflicts(c)
+        .filter(|x| matches!(map.p(*x).turn, Some(TurnType::Straight) | Some(TurnType::Right)))
+        .filter(|x| own.is_none() || approach(*x) != own)
+        .collect()
+}
+
+/// Seconds of signal time that must remain before red for the ego to pull into a permissive left and wait
+/// there: a wait inside the connector when its light turns red would break traffic-light compliance.
+const LEFT_PULL_IN_MIN_S: f64 = 10.0;
+/// Where the ego's front waits inside a permissive left: this far before its baseline comes within
+/// [`LEFT_WAIT_CLEARANCE`] of an oncoming movement's (m).
+const LEFT_WAIT_MARGIN: f64 = 1.0;
+/// Distance between the ego's baseline and an oncoming lane's below which their vehicles' footprints come
+/// close (m): two half widths of about 1 m and a metre to spare.
+const LEFT_WAIT_CLEARANCE: f64 = 3.0;
+
+/// Where the ego's front waits for a gap in oncoming traffic when it pulls forward into left connector `c`,
+/// as drivers turning left do (see [`left_wait_station`]): None when the ego waits at the entry instead, as it
+/// does when the light turns red within [`LEFT_PULL_IN_MIN_S`]. While the ego has green its near crosswalk,
+/// which crosses its own approach, has no walk signal, so its rear may stand on it.
+fn left_wait_point(view: &WorldView<'_>, c: MapId) -> Option<f64> {
+    let w = left_wait_station(view, c)?;
+    (view.map.time_to_red(c, view.t, LEFT_PULL_IN_MIN_S) >= LEFT_PULL_IN_MIN_S).then_some(w)
+}
+
+/// The station on left connector `c` where the ego's front waits for oncoming traffic: where `c`'s baseline
+/// first comes within [`LEFT_WAIT_CLEARANCE`] of the baseline of an oncoming movement that may move now (its
+/// light not red: the cross street's movements wait while the ego has green), less [`LEFT_WAIT_MARGIN`]. None:
+/// no such movement, or a wait point within 2 m of the entry.
+fn left_wait_station(view: &WorldView<'_>, c: MapId) -> Option<f64> {
+    let map = view.map;
+    let piece = map.p(c);
+    let movers: Vec<&Piece> = crossing_movements(map, c)
+        .into_iter()
+        .filter(|x| map.light(*x, view.t) != Some(LightState::Red))
+        .map(|x| map.p(x))
+        .collect();
+    if movers.is_empty() {
+        return None;
+    }
+    let steps = (piece.length / 0.5).ceil() as usize;
+    let first = (0..=steps).map(|i| (i as f64 * 0.5).min(piece.length)).find(|st| {
+        let p = piece.baseline.interpolate(*st).position();
+        movers.iter().any(|x| x.baseline.project(p).point.distance(p) < LEFT_WAIT_CLEARANCE)
+    })?;
+    let w = first - LEFT_WAIT_MARGIN;
+    (w >= 2.0).then_some(w)
 }
 
 /// The lane of `lane`'s roadblock, nearest to it, that one of `connectors` leaves from.
@@ -505,12 +552,23 @@ impl RuleBasedExpert {
             if p.is_connector && (k == 0 || d <= -0.05) {
                 // Inside this connector: only the crosswalks the front has not reached can stop the ego here (a
                 // stop point the front has just passed is negative: the ego holds where it is).
-                if let Some(s_in) = walkers_on_crosswalks(view, *id, -d - 0.05) {
-                    stop = Some(d + s_in - CROSSWALK_MARGIN);
+                let mut inner = walkers_on_crosswalks(view, *id, -d - 0.05).map(|s_in| d + s_in - CROSSWALK_MARGIN);
+                // In a permissive left (pulled in to wait, or entered on a gap that has closed): the front holds
+                // before the oncoming conflict zone while oncoming traffic blocks and it can still stop there.
+                if let Some(w) = left_wait_station(view, *id).map(|w| d + w) {
+                    if w > -0.05
+                        && (v < 0.5 || w >= v * v / (2.0 * COMFORT_DECEL))
+                        && oncoming_blocks_left(view, *id, d, v, self.speed_factor)
+                    {
+                        inner = Some(inner.map_or(w.max(0.0), |s| s.min(w.max(0.0))));
+                    }
+                }
+                if let Some(s) = inner {
+                    stop = Some(s);
                     break;
                 }
             } else if k > 0 && p.is_connector {
-                let must_stop = match map.light(*id, view.t) {
+                let signal_or_claim = match map.light(*id, view.t) {
                     Some(LightState::Red) => true,
                     Some(LightState::Yellow) => {
                         let comfortable = d >= v * v / (2.0 * 3.5);
@@ -518,18 +576,28 @@ impl RuleBasedExpert {
                         comfortable || v < 0.5 || d / v > ttr - 0.5
                     }
                     _ => false,
-                } || view.conflict_claimed(*id)
-                    || (d - STOP_MARGIN >= v * v / (2.0 * COMFORT_DECEL)
-                        && oncoming_blocks_left(view, *id, d, v, self.speed_factor));
+                } || view.conflict_claimed(*id);
+                let can_stop = |to: f64| to >= v * v / (2.0 * COMFORT_DECEL);
+                let blocked = !signal_or_claim && oncoming_blocks_left(view, *id, d, v, self.speed_factor);
+                // Oncoming traffic blocks a permissive left: pull forward to the wait point when allowed.
+                let wait =
+                    blocked.then(|| left_wait_point(view, *id)).flatten().map(|w| d + w).filter(|w| can_stop(*w));
+                let must_stop = signal_or_claim || (blocked && wait.is_none() && can_stop(d - STOP_MARGIN));
                 if must_stop {
                     stop = Some(d - STOP_MARGIN);
                     stop_connector = Some(*id);
-                } else if let Some(s_in) = walkers_on_crosswalks(view, *id, 0.0) {
-                    if s_in > FAR_CROSSWALK {
-                        stop = Some(d + s_in - CROSSWALK_MARGIN);
-                    } else {
-                        stop = Some(d - STOP_MARGIN);
-                        stop_connector = Some(*id);
+                } else {
+                    match walkers_on_crosswalks(view, *id, 0.0) {
+                        Some(s_in) if s_in <= FAR_CROSSWALK => {
+                            stop = Some(d - STOP_MARGIN);
+                            stop_connector = Some(*id);
+                        }
+                        walk => {
+                            stop = [walk.map(|s_in| d + s_in - CROSSWALK_MARGIN), wait]
+                                .into_iter()
+                                .flatten()
+                                .min_by(f64::total_cmp);
+                        }
                     }
                 }
                 break;
@@ -1014,5 +1082,109 @@ mod tests {
             }
         }
         assert!(oncoming > 3 && own > 0, "{oncoming} oncoming, {own} own-approach crossings tried");
+    }
+
+    /// A permissive left blocked by oncoming traffic: the ego pulls forward to its wait point inside the
+    /// connector while the light has at least LEFT_PULL_IN_MIN_S to run, and waits at the entry when red comes
+    /// sooner; inside, it holds at the wait point until the gap opens.
+    #[test]
+    fn a_blocked_left_waits_inside_the_intersection_while_the_light_has_time() {
+        let map = map(3);
+        let claimed = BTreeMap::new();
+        let (mut pulled, mut held) = (0, 0);
+        for c in map.pieces().iter().filter(|p| p.is_connector && p.turn == Some(TurnType::Left)) {
+            let (Some(&lane), Some(&after)) = (c.prev.first(), c.next.first()) else { continue };
+            let l = map.p(lane);
+            if l.length < 40.0 {
+                continue;
+            }
+            let route = [l.block, c.block, map.p(after).block];
+            let time_to_red = |t: f64| map.time_to_red(c.id, t, 30.0);
+            let green = |t: f64| map.light(c.id, t) == Some(LightState::Green);
+            let times: Vec<f64> = (0..400).map(|i| i as f64 * 0.5).collect();
+            let (Some(&early), Some(&late)) = (
+                times.iter().find(|t| green(**t) && time_to_red(**t) > LEFT_PULL_IN_MIN_S + 1.0),
+                times.iter().find(|t| green(**t) && time_to_red(**t) < LEFT_PULL_IN_MIN_S - 1.0),
+            ) else {
+                continue;
+            };
+            // An oncoming straight movement that may move with the ego, and a vehicle on it 20 m before its
+            // entry at 10 m/s: far too soon for the ego to turn from a stop.
+            let oncoming = crossing_movements(&map, c.id).into_iter().find(|x| {
+                map.p(*x).turn == Some(TurnType::Straight)
+                    && map.light(*x, early) != Some(LightState::Red)
+                    && map.p(map.p(*x).prev[0]).length > 40.0
+            });
+            let Some(x) = oncoming else { continue };
+            let xl = map.p(x).prev[0];
+            let xp = map.p(xl);
+            let pose_x = xp.baseline.interpolate(xp.length - 22.25);
+            let blocker = Body {
+                id: 5,
+                kind: AgentKind::Vehicle,
+                center: pose_x.position(),
+                heading: pose_x.heading,
+                length: 4.5,
+                width: 1.9,
+                velocity: Point2::new(10.0 * pose_x.heading.cos(), 10.0 * pose_x.heading.sin()),
+                height: 1.6,
+                pedestrian: false,
+                sidewalk: false,
+                lane: Some(xl),
+            };
+            let bodies = [blocker];
+            let s = l.length - 25.0;
+            let to_entry = l.length - (s + PACIFICA.front_length);
+            for (t, pull_in) in [(early, true), (late, false)] {
+                let view = WorldView {
+                    t,
+                    map: &map,
+                    ego: EgoState { pose: path_pose(&map, &[lane], s, 0.0), speed: 0.0, acceleration: 0.0 },
+                    bodies: &bodies,
+                    route: &route,
+                    claimed: &claimed,
+                };
+                let mut ego = RuleBasedExpert::new(1.0);
+                ego.start(&view);
+                if ego.path.first() != Some(&lane) {
+                    continue;
+                }
+                let d = ego.decide(&view).expect("a path");
+                if ego.path.get(1) != Some(&c.id) {
+                    continue;
+                }
+                let stop = d.stop.expect("oncoming traffic stops the ego");
+                if pull_in {
+                    let w = left_wait_station(&view, c.id).expect("a wait point");
+                    assert!((stop - (to_entry + w)).abs() < 1e-6, "{}: stop {stop}, wait point {w}", c.id);
+                    assert_eq!(d.stop_connector, None);
+                    // The wait point is where the ego's baseline first comes near the oncoming lane's.
+                    let near = |st: f64| {
+                        let p = c.baseline.interpolate(st).position();
+                        map.p(x).baseline.project(p).point.distance(p) < LEFT_WAIT_CLEARANCE
+                    };
+                    assert!(!near(w) && (2.0..c.length).contains(&w), "{}: wait point {w}", c.id);
+                    pulled += 1;
+                    // Inside, 3 m before the wait point: it holds there, and goes once the vehicle is gone.
+                    let rear = w - 3.0 - PACIFICA.front_length;
+                    let inside_view =
+                        WorldView { ego: EgoState { pose: path_pose(&map, &[c.id], rear, 0.0), ..view.ego }, ..view };
+                    let mut inside = RuleBasedExpert::new(1.0);
+                    inside.path = vec![c.id, after];
+                    inside.s = rear;
+                    inside.initialized = true;
+                    let d = inside.decide(&inside_view).expect("a path");
+                    let stop = d.stop.expect("the ego holds inside");
+                    assert!((stop - 3.0).abs() < 1e-6, "{}: inside stop {stop}", c.id);
+                    let free = WorldView { bodies: &[], ..inside_view };
+                    assert_eq!(inside.decide(&free).expect("a path").stop, None);
+                    held += 1;
+                } else {
+                    assert!((stop - (to_entry - STOP_MARGIN)).abs() < 1e-6, "{}: stop {stop}", c.id);
+                    assert_eq!(d.stop_connector, Some(c.id));
+                }
+            }
+        }
+        assert!(pulled > 1 && held > 1, "{pulled} pulled in, {held} held inside");
     }
 }

@@ -8,8 +8,11 @@
 //! scores PDMS ≈ 0.21, an ego-status MLP ≈ 0.66 and the human 0.948 (the paper's Table 2).
 //!
 //! Here, per split that [`FilterConfig`] selects (val and test by default, train by setting):
-//! 1. a scene whose constant-velocity plan scores PDMS (v1; EPDMS for 4 s scenes, or for every scene with
-//!    `metric = "epdms"`) ≥ `cv_pdms_max` is dropped,
+//! 1. a scene whose constant-velocity plan scores EPDMS (by default; PDMS v1 with `metric = "pdms"`, NAVSIM's
+//!    own rule, EPDMS then only for 4 s scenes) ≥ `cv_pdms_max` is dropped. EPDMS is the default because v1
+//!    has no traffic-light term: by v1 a constant-velocity plan through a yellow that turns red scores as if it
+//!    had stayed green, and the v1 filter dropped nearly every yellow-light decision (seed 2, 50 logs: 0 of 16
+//!    yellow test scenes kept);
 //!    and so is a stationary scene in which the expert stays within 2 m for the whole horizon (the
 //!    constant-velocity plan at standstill is then the label itself, whatever PDM-Closed does);
 //! 2. a scene whose logged expert plan breaks a multiplier (NC, DAC, DDC or TLC below 1, before the human

@@ -350,8 +350,8 @@ fn draw_route(map: &SimMap, start: MapId, intersections: usize, left_weight: f64
 }
 
 /// Places the ego at a free spot on a lane that leads to an intersection, with a route; false when no spot is
-/// free now.
-fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng) -> bool {
+/// free now. With `timed_yellow` only a start from [`yellow_timed_start`] will do.
+fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng, timed_yellow: bool) -> bool {
     let map = sim.map;
     let lanes: Vec<MapId> = map
         .pieces()
@@ -402,6 +402,12 @@ fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng) -> bool
         let speed = (piece.v_max * 0.6).min(7.0);
         // Close to the limit, as PDM-Closed (the scorer's progress reference) drives.
         let speed_factor = rng.random_range(0.95..=1.0);
+        if timed_yellow {
+            match yellow_timed_start(sim, &route, pose, speed, speed_factor, rng) {
+                Some(p) if is_free(p.advance(PACIFICA.rear_axle_to_center()).position()) => pose = p,
+                _ => continue,
+            }
+        }
         let driver: Box<dyn EgoDriver> = match cfg.expert {
             ExpertKind::PdmClosed => Box::new(PdmClosedExpert::new(speed_factor)),
             ExpertKind::RuleBased => Box::new(RuleBasedExpert::new(speed_factor)),
@@ -410,6 +416,56 @@ fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng) -> bool
         return true;
     }
     false
+}
+
+/// Acceleration from the start speed that a yellow-light start assumes (m/s², about PDM-Closed's from 7 m/s).
+const TIMED_START_ACCEL: f64 = 1.0;
+/// Seconds before the ego's front would reach the stop line, driving freely, at which a yellow-light start
+/// turns its first signal yellow: a draw from this range (at 12–15 m/s, 20–60 m: the stop-or-go decision).
+const TIMED_YELLOW_LEAD_S: (f64, f64) = (1.5, 4.0);
+
+/// The start pose on the lane of `pose` from which the ego, starting at `speed` and accelerating at
+/// [`TIMED_START_ACCEL`] up to its lane's speed, would have its front a drawn [`TIMED_YELLOW_LEAD_S`] before
+/// the stop line of its first connector when that connector's light next turns yellow. None: the connector
+/// is not signalized, or no yellow begins within the placement's reach (70–220 m before the lane's end).
+fn yellow_timed_start(
+    sim: &Sim<'_>,
+    route: &[MapId],
+    pose: drivestack_scene::Pose2,
+    speed: f64,
+    speed_factor: f64,
+    rng: &mut ChaCha8Rng,
+) -> Option<drivestack_scene::Pose2> {
+    let map = sim.map;
+    let lane_id = map
+        .pieces()
+        .iter()
+        .filter(|p| !p.is_connector && p.block == route[0])
+        .min_by(|a, b| {
+            crate::simmap::project(a, pose.position())
+                .lateral
+                .abs()
+                .total_cmp(&crate::simmap::project(b, pose.position()).lateral.abs())
+        })?
+        .id;
+    let lane = map.p(lane_id);
+    let c = *lane.next.iter().find(|c| map.p(**c).block == route[1])?;
+    map.light(c, sim.t)?;
+    let yellow = |tau: f64| map.light(c, sim.t + tau) == Some(LightState::Yellow);
+    let onset = (1..300).map(|i| i as f64 * 0.1).find(|tau| yellow(*tau) && !yellow(*tau - 0.1))?;
+    let arrive = onset + rng.random_range(TIMED_YELLOW_LEAD_S.0..TIMED_YELLOW_LEAD_S.1);
+    let v_cap = lane.v_max.min(15.0) * speed_factor;
+    let ramp_t = ((v_cap - speed) / TIMED_START_ACCEL).max(0.0);
+    let dist = if arrive <= ramp_t {
+        speed * arrive + 0.5 * TIMED_START_ACCEL * arrive * arrive
+    } else {
+        (speed + v_cap) / 2.0 * ramp_t + v_cap * (arrive - ramp_t)
+    };
+    if !(70.0..=220.0).contains(&dist) {
+        return None;
+    }
+    let s = lane.length - PACIFICA.front_length - dist;
+    (s >= 3.0).then(|| path_pose(map, &[lane_id], s, 0.0))
 }
 
 /// Simulates one log on a prepared map.
@@ -436,9 +492,17 @@ pub fn simulate_log(
     for _ in 0..warmup_steps {
         sim.step();
     }
+    // A yellow-light start (a configured share of the logs, `events.yellow_light_share`): a yellow light that
+    // the ego meets on its own is rare (about 2 % of the scenes), so these logs wait (up to 40 s more of
+    // warm-up) for a place from which the ego reaches its first signal as that light turns yellow.
+    let timed_yellow = ego_rng.random::<f64>() < cfg.events.yellow_light_share;
     let mut placed = false;
-    for _ in 0..60 {
-        if place_ego(&mut sim, cfg, &mut ego_rng) {
+    for k in 0..140 {
+        let timed = timed_yellow && k < 80;
+        if !timed && k >= 60 {
+            break;
+        }
+        if place_ego(&mut sim, cfg, &mut ego_rng, timed) {
             placed = true;
             break;
         }

@@ -51,7 +51,7 @@ pub(crate) struct FrameInfo {
     /// The ego's next connector (within 40 m, or under it) is a left turn that oncoming straight or right
     /// movements may cross now (a permissive left).
     pub left_oncoming: bool,
-    /// The ego's next connector within 50 m shows yellow.
+    /// The ego's next connector shows yellow within [`yellow_decision_range`].
     pub yellow_ahead: bool,
     pub speed: f64,
     pub heading: f64,
@@ -194,7 +194,8 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
         });
         if let Some((c, st)) = starts.iter().find(|(_, st)| *st - front > -0.5) {
             info.red_ahead = *st - front < 40.0 && map.light(*c, sim.t) == Some(LightState::Red);
-            info.yellow_ahead = *st - front < 50.0 && map.light(*c, sim.t) == Some(LightState::Yellow);
+            info.yellow_ahead =
+                *st - front < yellow_decision_range(v) && map.light(*c, sim.t) == Some(LightState::Yellow);
         }
         // Bodies in the ego's lane ahead: (distance ahead of the front bumper, body).
         let in_lane: Vec<(f64, &crate::motion::Body)> = bodies
@@ -271,6 +272,13 @@ pub(crate) fn record_frame(sim: &Sim<'_>, seed: u64, log: usize, index: usize, r
         teacher_images: Default::default(),
     };
     (frame, info)
+}
+
+/// How far before a yellow light the ego still has a stop-or-go decision to make (m): 50 m, or the distance it
+/// covers in 4.5 s at speed `v` when that is longer (at the arterial's 15.6 m/s, 70 m: from there it can no
+/// longer reach the line within a 4 s yellow and must brake, at about 1.7 m/s²).
+fn yellow_decision_range(v: f64) -> f64 {
+    (v * 4.5).max(50.0)
 }
 
 /// The situations of the scene whose current frame is `cur` and whose last future frame is `cur + future`.

@@ -385,7 +385,12 @@ fn the_filter_keeps_only_scenes_constant_velocity_fails_with_clean_labels() {
             let p = PreparedCache::new(&cache).expect("prepared");
             let v = s.current_frame().ego.velocity.norm();
             let cv: Vec<[f64; 3]> = (1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect();
-            assert!(p.score_v1(&cv).expect("scores").pdms < cfg.filter.cv_pdms_max, "{}", s.token);
+            assert_eq!(cfg.filter.metric, FilterMetric::Epdms, "the default judges by EPDMS");
+            assert!(
+                p.score_v2(&cv, V2Options::default()).expect("scores").epdms < cfg.filter.cv_pdms_max,
+                "{}",
+                s.token
+            );
             let e = p.score_v2(&cache.trajectory, V2Options { human_filter: false }).expect("scores").raw;
             assert_eq!((e.nc, e.dac, e.ddc, e.tlc), (1.0, 1.0, 1.0, 1.0), "{}", s.token);
         }
@@ -401,13 +406,13 @@ fn the_filter_keeps_only_scenes_constant_velocity_fails_with_clean_labels() {
 }
 
 #[test]
-fn the_filter_can_judge_constant_velocity_by_epdms() {
-    use drivestack_pdm::{MetricCache, PreparedCache, V2Options};
-    let (raw, by_pdms, cfg) = filtered_world();
-    let cfg = WorldConfig { filter: FilterConfig { metric: FilterMetric::Epdms, ..cfg.filter.clone() }, ..cfg.clone() };
+fn the_filter_can_judge_constant_velocity_by_pdms() {
+    use drivestack_pdm::{MetricCache, PreparedCache};
+    let (raw, by_epdms, cfg) = filtered_world();
+    let cfg = WorldConfig { filter: FilterConfig { metric: FilterMetric::Pdms, ..cfg.filter.clone() }, ..cfg.clone() };
     let mut w = raw.clone();
     let report = apply_filter(&mut w, &cfg, 31);
-    assert_eq!(report.settings.metric, FilterMetric::Epdms);
+    assert_eq!(report.settings.metric, FilterMetric::Pdms);
     let maps: Vec<Map> = w.maps.iter().map(|l| Map::new(l.clone())).collect();
     let kept = |w: &World| -> Vec<String> {
         let names: Vec<&String> = w.splits.val.iter().chain(&w.splits.test).collect();
@@ -417,15 +422,15 @@ fn the_filter_can_judge_constant_velocity_by_epdms() {
             .flat_map(|l| l.scenes.iter().map(|s| s.token.clone()))
             .collect()
     };
-    assert_ne!(kept(&w), kept(by_pdms), "the two scores keep other scenes");
+    assert_ne!(kept(&w), kept(by_epdms), "the two scores keep other scenes");
     for l in w.logs.iter().filter(|l| w.splits.test.contains(&l.log_name)) {
         for s in &l.scenes {
             let cache = MetricCache::from_scene(s, &maps[l.map_index]).expect("cache");
             let p = PreparedCache::new(&cache).expect("prepared");
             let v = s.current_frame().ego.velocity.norm();
             let cv: Vec<[f64; 3]> = (1..=8).map(|k| [v * 0.5 * k as f64, 0.0, 0.0]).collect();
-            let e = p.score_v2(&cv, V2Options::default()).expect("scores").epdms;
-            assert!(e < cfg.filter.cv_pdms_max, "{}: constant velocity EPDMS {e}", s.token);
+            let e = p.score_v1(&cv).expect("scores").pdms;
+            assert!(e < cfg.filter.cv_pdms_max, "{}: constant velocity PDMS {e}", s.token);
         }
     }
 }
