@@ -811,6 +811,22 @@ mod tests {
         }
     }
 
+    /// A rule-based expert started from `view`, if its path begins on `lane`.
+    fn started_on(view: &WorldView<'_>, lane: MapId) -> Option<RuleBasedExpert> {
+        let mut ego = RuleBasedExpert::new(1.0);
+        ego.start(view);
+        (ego.path.first() == Some(&lane)).then_some(ego)
+    }
+
+    /// A rule-based expert with its rear axle at station `rear` of connector `c`, bound for lane `after`.
+    fn inside_connector(c: MapId, after: MapId, rear: f64) -> RuleBasedExpert {
+        let mut ego = RuleBasedExpert::new(1.0);
+        ego.path = vec![c, after];
+        ego.s = rear;
+        ego.initialized = true;
+        ego
+    }
+
     fn cone(at: Point2) -> Body {
         Body { kind: AgentKind::TrafficCone, length: 0.4, width: 0.4, pedestrian: false, ..walker(at) }
     }
@@ -920,11 +936,7 @@ mod tests {
                     route: &route,
                     claimed: &claimed,
                 };
-                let mut ego = RuleBasedExpert::new(1.0);
-                ego.start(&view);
-                if ego.path.first() != Some(&lane) {
-                    continue;
-                }
+                let Some(mut ego) = started_on(&view, lane) else { continue };
                 let d = ego.decide(&view).expect("a path");
                 let to_entry = l.length - (s + PACIFICA.front_length);
                 let stop = d.stop.expect("the ego stops for the walker");
@@ -953,10 +965,7 @@ mod tests {
                     let rear = front_at - PACIFICA.front_length;
                     let view =
                         WorldView { ego: EgoState { pose: path_pose(&map, &[c.id], rear, 0.0), ..view.ego }, ..view };
-                    let mut inside = RuleBasedExpert::new(1.0);
-                    inside.path = vec![c.id, after];
-                    inside.s = rear;
-                    inside.initialized = true;
+                    let mut inside = inside_connector(c.id, after, rear);
                     let d = inside.decide(&view).expect("a path");
                     match expected {
                         Some(e) => {
@@ -1144,11 +1153,7 @@ mod tests {
                     route: &route,
                     claimed: &claimed,
                 };
-                let mut ego = RuleBasedExpert::new(1.0);
-                ego.start(&view);
-                if ego.path.first() != Some(&lane) {
-                    continue;
-                }
+                let Some(mut ego) = started_on(&view, lane) else { continue };
                 let d = ego.decide(&view).expect("a path");
                 if ego.path.get(1) != Some(&c.id) {
                     continue;
@@ -1169,10 +1174,7 @@ mod tests {
                     let rear = w - 3.0 - PACIFICA.front_length;
                     let inside_view =
                         WorldView { ego: EgoState { pose: path_pose(&map, &[c.id], rear, 0.0), ..view.ego }, ..view };
-                    let mut inside = RuleBasedExpert::new(1.0);
-                    inside.path = vec![c.id, after];
-                    inside.s = rear;
-                    inside.initialized = true;
+                    let mut inside = inside_connector(c.id, after, rear);
                     let d = inside.decide(&inside_view).expect("a path");
                     let stop = d.stop.expect("the ego holds inside");
                     assert!((stop - 3.0).abs() < 1e-6, "{}: inside stop {stop}", c.id);
