@@ -113,7 +113,18 @@ pub struct V1Scores {
     pub pdms: f64,
 }
 
+impl From<&crate::V1Result> for V1Scores {
+    fn from(r: &crate::V1Result) -> Self {
+        V1Scores { nc: r.nc, dac: r.dac, ep: r.ep, ttc: r.ttc, c: r.c, ddc: r.ddc, pdms: r.pdms }
+    }
+}
+
 impl V1Scores {
+    /// The values in the order of [`V1Scores::NAMES`].
+    pub fn columns(&self) -> [f64; 7] {
+        [self.nc, self.dac, self.ep, self.ttc, self.c, self.ddc, self.pdms]
+    }
+
     /// navsim v1.1's per-token CSV columns after `token, valid`.
     pub const NAMES: [&'static str; 7] = [
         "no_at_fault_collisions",
@@ -322,7 +333,7 @@ fn score_row(
         Some((states[j].as_ref().ok()?.1.as_slice(), gap))
     });
     let v1 = match cache.has_v1_horizon().then(|| prepared.score_v1_states(st.clone())).transpose() {
-        Ok(v1) => v1.map(|r| V1Scores { nc: r.nc, dac: r.dac, ep: r.ep, ttc: r.ttc, c: r.c, ddc: r.ddc, pdms: r.pdms }),
+        Ok(v1) => v1.as_ref().map(V1Scores::from),
         Err(e) => return failed(e.to_string(), plan.clone()),
     };
     let v2 = prepared.score_v2_states_with_prev(st.clone(), prev, opts);
@@ -374,35 +385,31 @@ impl PlannerScores {
     /// navsim's per-token CSV of a one-stage EPDMS run (`token, valid`, then [`StageScores::NAMES`]); an
     /// unscored scene is `False` with empty cells, an absent EC an empty cell.
     pub fn to_csv(&self) -> String {
-        let mut csv = ["token", "valid"].iter().chain(StageScores::NAMES.iter()).copied().collect::<Vec<_>>().join(",");
-        csv.push('\n');
-        for r in &self.rows {
-            match &r.v2 {
-                Some(v) => {
-                    let s = &v.scores;
-                    let cells: Vec<String> =
-                        [s.nc, s.dac, s.ddc, s.tlc, s.ep, s.ttc, s.lk, s.hc].iter().map(|x| x.to_string()).collect();
-                    let ec = v.ec.map(|e| e.to_string()).unwrap_or_default();
-                    csv += &format!("{},True,{},{ec},{}\n", r.token, cells.join(","), v.epdms);
-                }
-                None => csv += &format!("{},False{}\n", r.token, ",".repeat(StageScores::NAMES.len())),
-            }
-        }
-        csv
+        self.per_token_csv(&StageScores::NAMES, |r| {
+            r.v2.as_ref().map(|v| {
+                let s = &v.scores;
+                let cells = [s.nc, s.dac, s.ddc, s.tlc, s.ep, s.ttc, s.lk, s.hc].map(|x| x.to_string()).join(",");
+                let ec = v.ec.map(|e| e.to_string()).unwrap_or_default();
+                format!("{cells},{ec},{}", v.epdms)
+            })
+        })
     }
 
     /// navsim v1.1's per-token CSV of a PDMS run (`token, valid`, then [`V1Scores::NAMES`]); a scene without a
     /// PDMS (unscored, or without 5 s of agent futures) is `False` with empty cells.
     pub fn to_csv_v1(&self) -> String {
-        let mut csv = ["token", "valid"].iter().chain(V1Scores::NAMES.iter()).copied().collect::<Vec<_>>().join(",");
+        self.per_token_csv(&V1Scores::NAMES, |r| r.v1.map(|v| v.columns().map(|x| x.to_string()).join(",")))
+    }
+
+    /// A per-token CSV: `token, valid` and `names`; `cells` gives a scored row's cells, `None` writes `False`
+    /// with empty cells.
+    fn per_token_csv(&self, names: &[&str], cells: impl Fn(&SceneScore) -> Option<String>) -> String {
+        let mut csv = ["token", "valid"].iter().chain(names).copied().collect::<Vec<_>>().join(",");
         csv.push('\n');
         for r in &self.rows {
-            match &r.v1 {
-                Some(v) => {
-                    let cells = [v.nc, v.dac, v.ep, v.ttc, v.c, v.ddc, v.pdms].map(|x| x.to_string()).join(",");
-                    csv += &format!("{},True,{cells}\n", r.token);
-                }
-                None => csv += &format!("{},False{}\n", r.token, ",".repeat(V1Scores::NAMES.len())),
+            match cells(r) {
+                Some(c) => csv += &format!("{},True,{c}\n", r.token),
+                None => csv += &format!("{},False{}\n", r.token, ",".repeat(names.len())),
             }
         }
         csv

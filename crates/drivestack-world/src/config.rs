@@ -114,8 +114,8 @@ pub struct EventConfig {
     /// scarce, a wider gap lost most of them).
     pub min_gap_s: f64,
     /// Share of the logs whose ego starts where, driving freely, it reaches its first signal 1.5–4 s after
-    /// that light turns yellow: a stop-or-go decision (default 0.15; the ego meets a yellow on its own in about
-    /// 2 % of the scenes).
+    /// that light turns yellow: a stop-or-go decision (default 0.15; the ego meets a yellow on its own in
+    /// 1.6–3.1 % of the scenes of five 50-log worlds).
     pub yellow_light_share: f64,
 }
 

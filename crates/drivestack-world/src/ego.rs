@@ -6,9 +6,9 @@
 //! touching the world.
 
 use crate::motion::{
-    lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, Body, Corridor, Hit, Idm, EGO_ID,
+    lane_change_gap, nearest_in_corridor, smoothstep, smoothstep_rate, time_to_cover, Body, Corridor, Hit, Idm, EGO_ID,
 };
-use crate::simmap::{path_pose, project, Piece, SimMap};
+use crate::simmap::{path_pose, project, SimMap};
 use drivestack_scene::geom::normalize_angle;
 use drivestack_scene::map::TurnType;
 use drivestack_scene::{LightState, MapId, Pose2, PACIFICA};
@@ -245,18 +245,6 @@ const LEFT_TURN_ACCEL: f64 = 1.5;
 /// Seconds between the ego's rear leaving a crossing's conflict zone and an oncoming vehicle reaching it.
 const LEFT_TURN_MARGIN_S: f64 = 0.5;
 
-/// Seconds to cover `dist` from speed `v`, accelerating at `a` up to `v_cap` and cruising after (a faster start
-/// is taken at `v_cap`).
-fn time_to_cover(dist: f64, v: f64, a: f64, v_cap: f64) -> f64 {
-    let v = v.min(v_cap).max(0.0);
-    let ramp = (v_cap * v_cap - v * v) / (2.0 * a);
-    if dist <= ramp {
-        (-v + (v * v + 2.0 * a * dist).sqrt()) / a
-    } else {
-        (v_cap - v) / a + (dist - ramp) / v_cap
-    }
-}
-
 /// Whether the ego, about to turn left across connector `c` (its front `d` before the entry, at speed `v`),
 /// must wait for oncoming traffic: the gap acceptance of a driver turning left. For each connector `x` that
 /// crosses `c` going straight or right, the ego needs the time to bring its rear past the conflict zone with
@@ -318,12 +306,9 @@ fn crossing_movements(map: &SimMap, c: MapId) -> Vec<MapId> {
 /// Seconds of signal time that must remain before red for the ego to pull into a permissive left and wait
 /// there: a wait inside the connector when its light turns red would break traffic-light compliance.
 const LEFT_PULL_IN_MIN_S: f64 = 10.0;
-/// Where the ego's front waits inside a permissive left: this far before its baseline comes within
-/// [`LEFT_WAIT_CLEARANCE`] of an oncoming movement's (m).
+/// Where the ego's front waits inside a permissive left: this far before it comes within
+/// [`FOOTPRINT_CLEARANCE`](crate::simmap::FOOTPRINT_CLEARANCE) of an oncoming movement (m).
 const LEFT_WAIT_MARGIN: f64 = 1.0;
-/// Distance between the ego's baseline and an oncoming lane's below which their vehicles' footprints come
-/// close (m): two half widths of about 1 m and a metre to spare.
-const LEFT_WAIT_CLEARANCE: f64 = 3.0;
 
 /// Where the ego's front waits for a gap in oncoming traffic when it pulls forward into left connector `c`,
 /// as drivers turning left do (see [`left_wait_station`]): None when the ego waits at the entry instead, as it
@@ -334,26 +319,17 @@ fn left_wait_point(view: &WorldView<'_>, c: MapId) -> Option<f64> {
     (view.map.time_to_red(c, view.t, LEFT_PULL_IN_MIN_S) >= LEFT_PULL_IN_MIN_S).then_some(w)
 }
 
-/// The station on left connector `c` where the ego's front waits for oncoming traffic: where `c`'s baseline
-/// first comes within [`LEFT_WAIT_CLEARANCE`] of the baseline of an oncoming movement that may move now (its
-/// light not red: the cross street's movements wait while the ego has green), less [`LEFT_WAIT_MARGIN`]. None:
-/// no such movement, or a wait point within 2 m of the entry.
+/// The station on left connector `c` where the ego's front waits for oncoming traffic: where `c` first comes
+/// within [`FOOTPRINT_CLEARANCE`](crate::simmap::FOOTPRINT_CLEARANCE) of an oncoming movement that may move now (its light not red: the cross
+/// street's movements wait while the ego has green), less [`LEFT_WAIT_MARGIN`]. None: no such movement, or a
+/// wait point within 2 m of the entry.
 fn left_wait_station(view: &WorldView<'_>, c: MapId) -> Option<f64> {
     let map = view.map;
-    let piece = map.p(c);
-    let movers: Vec<&Piece> = crossing_movements(map, c)
+    let first = crossing_movements(map, c)
         .into_iter()
         .filter(|x| map.light(*x, view.t) != Some(LightState::Red))
-        .map(|x| map.p(x))
-        .collect();
-    if movers.is_empty() {
-        return None;
-    }
-    let steps = (piece.length / 0.5).ceil() as usize;
-    let first = (0..=steps).map(|i| (i as f64 * 0.5).min(piece.length)).find(|st| {
-        let p = piece.baseline.interpolate(*st).position();
-        movers.iter().any(|x| x.baseline.project(p).point.distance(p) < LEFT_WAIT_CLEARANCE)
-    })?;
+        .filter_map(|x| map.clearance_start(x, c))
+        .min_by(f64::total_cmp)?;
     let w = first - LEFT_WAIT_MARGIN;
     (w >= 2.0).then_some(w)
 }
@@ -1166,7 +1142,7 @@ mod tests {
                     // The wait point is where the ego's baseline first comes near the oncoming lane's.
                     let near = |st: f64| {
                         let p = c.baseline.interpolate(st).position();
-                        map.p(x).baseline.project(p).point.distance(p) < LEFT_WAIT_CLEARANCE
+                        map.p(x).baseline.project(p).point.distance(p) < crate::simmap::FOOTPRINT_CLEARANCE
                     };
                     assert!(!near(w) && (2.0..c.length).contains(&w), "{}: wait point {w}", c.id);
                     pulled += 1;

@@ -391,19 +391,21 @@ fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng, timed_y
             .roadblock_connector(route[1])
             .map(|c| c.lane_connector_ids.iter().flat_map(|id| map.p(*id).prev.iter().copied()).collect())
             .unwrap_or_default();
+        let mut start_lane = lane;
         if !first_turn_lanes.contains(&lane) && !first_turn_lanes.is_empty() && rng.random::<bool>() {
             let other = first_turn_lanes[rng.random_range(0..first_turn_lanes.len())];
             let q = crate::simmap::project(map.p(other), pose.position());
             let p2 = path_pose(map, &[other], q.station, 0.0);
             if is_free(p2.advance(PACIFICA.rear_axle_to_center()).position()) {
                 pose = p2;
+                start_lane = other;
             }
         }
         let speed = (piece.v_max * 0.6).min(7.0);
         // Close to the limit, as PDM-Closed (the scorer's progress reference) drives.
         let speed_factor = rng.random_range(0.95..=1.0);
         if timed_yellow {
-            match yellow_timed_start(sim, &route, pose, speed, speed_factor, rng) {
+            match yellow_timed_start(sim, start_lane, route[1], speed, speed_factor, rng) {
                 Some(p) if is_free(p.advance(PACIFICA.rear_axle_to_center()).position()) => pose = p,
                 _ => continue,
             }
@@ -418,54 +420,40 @@ fn place_ego(sim: &mut Sim<'_>, cfg: &WorldConfig, rng: &mut ChaCha8Rng, timed_y
     false
 }
 
-/// Acceleration from the start speed that a yellow-light start assumes (m/s², about PDM-Closed's from 7 m/s).
+/// Acceleration from the start speed that a yellow-light start assumes (m/s²): a round figure below the
+/// PDM-Closed IDM's 1.5 m/s² maximum, as its IDM accelerates less the nearer it comes to the speed limit.
 const TIMED_START_ACCEL: f64 = 1.0;
 /// Seconds before the ego's front would reach the stop line, driving freely, at which a yellow-light start
-/// turns its first signal yellow: a draw from this range (at 12–15 m/s, 20–60 m: the stop-or-go decision).
+/// turns its first signal yellow: a draw from this range (at 12–15 m/s, 18–60 m: the stop-or-go decision).
 const TIMED_YELLOW_LEAD_S: (f64, f64) = (1.5, 4.0);
 
-/// The start pose on the lane of `pose` from which the ego, starting at `speed` and accelerating at
-/// [`TIMED_START_ACCEL`] up to its lane's speed, would have its front a drawn [`TIMED_YELLOW_LEAD_S`] before
-/// the stop line of its first connector when that connector's light next turns yellow. None: the connector
-/// is not signalized, or no yellow begins within the placement's reach (70–220 m before the lane's end).
+/// The start pose on `lane` from which the ego, starting at `speed` and accelerating at [`TIMED_START_ACCEL`]
+/// up to its lane's speed, would have its front a drawn [`TIMED_YELLOW_LEAD_S`] before the stop line of its
+/// connector into roadblock connector `next_block` when that connector's light next turns yellow. None: the
+/// connector is not signalized, or no yellow begins within the placement's reach (70–220 m before the lane's
+/// end).
 fn yellow_timed_start(
     sim: &Sim<'_>,
-    route: &[MapId],
-    pose: drivestack_scene::Pose2,
+    lane: MapId,
+    next_block: MapId,
     speed: f64,
     speed_factor: f64,
     rng: &mut ChaCha8Rng,
 ) -> Option<drivestack_scene::Pose2> {
     let map = sim.map;
-    let lane_id = map
-        .pieces()
-        .iter()
-        .filter(|p| !p.is_connector && p.block == route[0])
-        .min_by(|a, b| {
-            crate::simmap::project(a, pose.position())
-                .lateral
-                .abs()
-                .total_cmp(&crate::simmap::project(b, pose.position()).lateral.abs())
-        })?
-        .id;
-    let lane = map.p(lane_id);
-    let c = *lane.next.iter().find(|c| map.p(**c).block == route[1])?;
+    let piece = map.p(lane);
+    let c = *piece.next.iter().find(|c| map.p(**c).block == next_block)?;
     map.light(c, sim.t)?;
     let yellow = |tau: f64| map.light(c, sim.t + tau) == Some(LightState::Yellow);
     let onset = (1..300).map(|i| i as f64 * 0.1).find(|tau| yellow(*tau) && !yellow(*tau - 0.1))?;
     let arrive = onset + rng.random_range(TIMED_YELLOW_LEAD_S.0..TIMED_YELLOW_LEAD_S.1);
-    let v_cap = lane.v_max.min(15.0) * speed_factor;
-    let ramp_t = ((v_cap - speed) / TIMED_START_ACCEL).max(0.0);
-    let dist = if arrive <= ramp_t {
-        speed * arrive + 0.5 * TIMED_START_ACCEL * arrive * arrive
-    } else {
-        (speed + v_cap) / 2.0 * ramp_t + v_cap * (arrive - ramp_t)
-    };
+    let v_cap = piece.v_max.min(15.0) * speed_factor;
+    let dist = crate::motion::distance_in(arrive, speed, TIMED_START_ACCEL, v_cap);
     if !(70.0..=220.0).contains(&dist) {
         return None;
     }
-    let s = lane.length - PACIFICA.front_length - dist;
-    (s >= 3.0).then(|| path_pose(map, &[lane_id], s, 0.0))
+    let s = piece.length - PACIFICA.front_length - dist;
+    (s >= 3.0).then(|| path_pose(map, &[lane], s, 0.0))
 }
 
 /// Simulates one log on a prepared map.
@@ -493,16 +481,14 @@ pub fn simulate_log(
         sim.step();
     }
     // A yellow-light start (a configured share of the logs, `events.yellow_light_share`): a yellow light that
-    // the ego meets on its own is rare (about 2 % of the scenes), so these logs wait (up to 40 s more of
-    // warm-up) for a place from which the ego reaches its first signal as that light turns yellow.
+    // the ego meets on its own is rare (1.6–3.1 % of the scenes of five 50-log worlds), so these logs try for
+    // up to 40 s of simulated time (80 tries, 0.5 s apart) to find a place from which the ego reaches its first
+    // signal as that light turns yellow, then place it as the other logs do (60 tries).
     let timed_yellow = ego_rng.random::<f64>() < cfg.events.yellow_light_share;
+    let timed_tries = if timed_yellow { 80 } else { 0 };
     let mut placed = false;
-    for k in 0..140 {
-        let timed = timed_yellow && k < 80;
-        if !timed && k >= 60 {
-            break;
-        }
-        if place_ego(&mut sim, cfg, &mut ego_rng, timed) {
+    for k in 0..timed_tries + 60 {
+        if place_ego(&mut sim, cfg, &mut ego_rng, k < timed_tries) {
             placed = true;
             break;
         }

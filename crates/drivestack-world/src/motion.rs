@@ -249,6 +249,30 @@ pub(crate) fn lane_change_gap(
     Some(lead)
 }
 
+/// Seconds to cover `dist` from speed `v`, accelerating at `a` up to `v_cap` and cruising after (a faster start
+/// is taken at `v_cap`). The inverse of [`distance_in`].
+pub(crate) fn time_to_cover(dist: f64, v: f64, a: f64, v_cap: f64) -> f64 {
+    let v = v.min(v_cap).max(0.0);
+    let ramp = (v_cap * v_cap - v * v) / (2.0 * a);
+    if dist <= ramp {
+        (-v + (v * v + 2.0 * a * dist).sqrt()) / a
+    } else {
+        (v_cap - v) / a + (dist - ramp) / v_cap
+    }
+}
+
+/// Distance covered in `t` seconds from speed `v`, accelerating at `a` up to `v_cap` and cruising after (a
+/// faster start is taken at `v_cap`). The inverse of [`time_to_cover`].
+pub(crate) fn distance_in(t: f64, v: f64, a: f64, v_cap: f64) -> f64 {
+    let v = v.min(v_cap).max(0.0);
+    let ramp_t = (v_cap - v) / a;
+    if t <= ramp_t {
+        v * t + 0.5 * a * t * t
+    } else {
+        (v + v_cap) / 2.0 * ramp_t + v_cap * (t - ramp_t)
+    }
+}
+
 /// Smooth 0 → 1 ramp (cubic smoothstep) for lateral lane-change motion.
 pub(crate) fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);

@@ -106,6 +106,9 @@ pub struct SimMap {
     zone_ends: BTreeMap<(MapId, MapId), f64>,
     /// (ego connector, conflicting connector) → where the conflict zone begins on the conflicting one.
     zone_starts: BTreeMap<(MapId, MapId), f64>,
+    /// (ego connector, conflicting connector) → where the conflicting one first comes within
+    /// [`FOOTPRINT_CLEARANCE`] of the ego connector (None: it never does).
+    clearance_starts: BTreeMap<(MapId, MapId), Option<f64>>,
     signals: Box<dyn SignalTiming>,
     signalized: Vec<MapId>,
     pub crosswalks: Vec<Crosswalk>,
@@ -123,6 +126,10 @@ const CONFLICT_DISTANCE: f64 = 3.2;
 /// The ego keeps a wider berth: connectors of other movements whose baselines come within this distance of its
 /// own conflict with it (its front corners swing out in turns).
 pub(crate) const EGO_CONFLICT_DISTANCE: f64 = 4.5;
+/// Distance between two lanes' baselines below which vehicles on them come close (m): two half widths of about
+/// 1 m and a metre to spare. Where a permissive left first comes this near an oncoming lane is where a driver
+/// pulled into the intersection waits.
+pub(crate) const FOOTPRINT_CLEARANCE: f64 = 3.0;
 
 impl SimMap {
     pub fn new(input: MapInput) -> Self {
@@ -175,11 +182,13 @@ impl SimMap {
         let piece = |id: &MapId| index.get(id).map(|&i| &pieces[i]);
         let mut zone_ends = BTreeMap::new();
         let mut zone_starts = BTreeMap::new();
+        let mut clearance_starts = BTreeMap::new();
         for (c, others) in conflicts.iter().chain(near_ego.iter()) {
             for x in others {
                 if let (Some(a), Some(b)) = (piece(c), piece(x)) {
                     zone_ends.insert((*c, *x), zone_end(a, b));
                     zone_starts.insert((*c, *x), zone_start(a, b));
+                    clearance_starts.insert((*c, *x), first_near(a, b, FOOTPRINT_CLEARANCE));
                 }
             }
         }
@@ -191,6 +200,7 @@ impl SimMap {
             near_ego,
             zone_ends,
             zone_starts,
+            clearance_starts,
             signals: input.signals,
             signalized,
             crosswalks,
@@ -236,6 +246,15 @@ impl SimMap {
         match self.zone_starts.get(&(ego, other)) {
             Some(start) => *start,
             None => zone_start(self.p(ego), self.p(other)),
+        }
+    }
+    /// Where connector `other` first comes within [`FOOTPRINT_CLEARANCE`] of connector `ego`: the first station
+    /// on `other` whose baseline point lies that near `ego`'s baseline (None: none does). Cached like
+    /// [`SimMap::conflict_zone_end`].
+    pub(crate) fn clearance_start(&self, ego: MapId, other: MapId) -> Option<f64> {
+        match self.clearance_starts.get(&(ego, other)) {
+            Some(start) => *start,
+            None => first_near(self.p(ego), self.p(other), FOOTPRINT_CLEARANCE),
         }
     }
     /// The light of a connector at time `t` (None: no light).
@@ -400,10 +419,15 @@ fn zone_stations(other: &Piece) -> impl DoubleEndedIterator<Item = f64> + '_ {
     (0..=samples).map(move |i| other.length * i as f64 / samples as f64)
 }
 
-/// Whether `other`'s baseline at station `st` comes within [`EGO_CONFLICT_DISTANCE`] of `ego`'s.
-fn near_ego_baseline(ego: &Piece, other: &Piece, st: f64) -> bool {
+/// Whether `other`'s baseline at station `st` comes within `distance` of `ego`'s.
+fn near_baseline(ego: &Piece, other: &Piece, st: f64, distance: f64) -> bool {
     let p = other.baseline.interpolate(st).position();
-    ego.baseline.project(p).point.distance(p) < EGO_CONFLICT_DISTANCE
+    ego.baseline.project(p).point.distance(p) < distance
+}
+
+/// The first station (sampled every half metre) of `other` whose baseline comes within `distance` of `ego`'s.
+fn first_near(ego: &Piece, other: &Piece, distance: f64) -> Option<f64> {
+    zone_stations(other).find(|st| near_baseline(ego, other, *st, distance))
 }
 
 /// See [`SimMap::conflict_zone_end`] (sampled every half metre along `other`, its end included).
@@ -411,12 +435,12 @@ fn zone_end(ego: &Piece, other: &Piece) -> f64 {
     if ego.next.iter().any(|n| other.next.contains(n)) {
         return other.length;
     }
-    zone_stations(other).rev().find(|st| near_ego_baseline(ego, other, *st)).unwrap_or(other.length)
+    zone_stations(other).rev().find(|st| near_baseline(ego, other, *st, EGO_CONFLICT_DISTANCE)).unwrap_or(other.length)
 }
 
 /// See [`SimMap::conflict_zone_start`] (sampled every half metre along `other`).
 fn zone_start(ego: &Piece, other: &Piece) -> f64 {
-    zone_stations(other).find(|st| near_ego_baseline(ego, other, *st)).unwrap_or(0.0)
+    first_near(ego, other, EGO_CONFLICT_DISTANCE).unwrap_or(0.0)
 }
 
 /// A point projected onto a piece: station along it (extrapolated before its start and after its end along the

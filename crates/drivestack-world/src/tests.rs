@@ -549,3 +549,20 @@ fn the_stratified_test_split_takes_the_logs_that_hold_the_rare_situations() {
     cfg.split.stratify = -0.1;
     assert!(cfg.validate().expect_err("refused").to_string().contains("split.stratify"));
 }
+
+/// The two free-driving kinematics helpers (the left-turn gap's time to cover a distance, the timed yellow
+/// start's distance covered in a time) invert each other, on the ramp, past it and from a start faster than
+/// the cap.
+#[test]
+fn time_to_cover_and_distance_in_invert_each_other() {
+    use crate::motion::{distance_in, time_to_cover};
+    for (v, a, cap) in [(0.0, 1.5, 8.3), (7.0, 1.0, 14.8), (12.0, 1.0, 10.0)] {
+        for t in [0.5, 2.0, 5.0, 9.0, 20.0] {
+            let d = distance_in(t, v, a, cap);
+            assert!((time_to_cover(d, v, a, cap) - t).abs() < 1e-9, "v {v} a {a} cap {cap}: t {t}, d {d}");
+        }
+    }
+    // From a stop at 1.5 m/s² up to 8.3 m/s: 12 m on the ramp in 4 s, then 8.3 m/s.
+    assert!((distance_in(4.0, 0.0, 1.5, 8.3) - 12.0).abs() < 1e-9);
+    assert!((distance_in(10.0, 0.0, 1.5, 8.3) - (8.3 * 8.3 / 3.0 + 8.3 * (10.0 - 8.3 / 1.5))).abs() < 1e-9);
+}

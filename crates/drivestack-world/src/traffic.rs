@@ -14,8 +14,9 @@ const CAR_IDM: Idm = Idm { a_max: 1.5, b: 2.0, headway: 1.2, s0: 2.0 };
 const BIKE_IDM: Idm = Idm { a_max: 1.0, b: 1.5, headway: 1.0, s0: 1.5 };
 /// Distance a vehicle without a claim keeps its front bumper before a connector's entry.
 const STOP_MARGIN: f64 = 1.0;
-/// Speed (m/s) from which a lane change runs at its planned duration; slower, it stretches (see `step`): its
-/// peak lateral speed, about 1.3 m/s for a 3.5 m change in 4 s, stays within 15° of the heading.
+/// Speed (m/s) from which a lane change runs at its planned duration; slower, it stretches in proportion (see
+/// `step`), so that its peak lateral speed (about 1.3 m/s at full pace for a 3.5 m change in 4 s) stays within
+/// 15° of the direction of travel.
 const LANE_CHANGE_FULL_SPEED: f64 = 5.0;
 
 fn turn_rank(t: Option<TurnType>) -> u8 {
@@ -350,19 +351,15 @@ impl Sim<'_> {
         let mut lat_rate = 0.0;
         if let Some(lc) = &mut veh.lc {
             // A car does not move sideways while standing (a vehicle that stopped mid-change for a walker slid
-            // into it).
-            let moving = v_new > crate::motion::LATERAL_MIN_SPEED;
-            if moving {
-                // Below LANE_CHANGE_FULL_SPEED the change runs slower, in step with the distance driven: at full
-                // rate a vehicle crawling at 1.3 m/s slid sideways at its own speed, yawed 0.5 rad and swung
-                // its front into a car standing in the lane beyond.
-                lc.elapsed += DT * (v_new / LANE_CHANGE_FULL_SPEED).min(1.0);
-            }
+            // into it), and below LANE_CHANGE_FULL_SPEED the change runs slower, in step with the distance
+            // driven: at full rate a truck crawling at 1.3 m/s slid sideways at its own speed, yawed 0.5 rad and
+            // swung its front into a car standing in the lane beyond.
+            let pace =
+                if v_new > crate::motion::LATERAL_MIN_SPEED { (v_new / LANE_CHANGE_FULL_SPEED).min(1.0) } else { 0.0 };
+            lc.elapsed += DT * pace;
             let x = lc.elapsed / lc.duration;
             veh.lat = lc.lat0 * (1.0 - smoothstep(x));
-            if moving {
-                lat_rate = -lc.lat0 * smoothstep_rate(x) / lc.duration;
-            }
+            lat_rate = -lc.lat0 * smoothstep_rate(x) / lc.duration * pace;
             if x >= 1.0 {
                 veh.lc = None;
                 veh.lat = 0.0;
